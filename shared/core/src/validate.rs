@@ -19,7 +19,11 @@ pub struct Problem {
 
 impl fmt::Display for Problem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "`{}` = {}: allowed is {}", self.key, self.value, self.allowed)
+        write!(
+            f,
+            "`{}` = {}: allowed is {}",
+            self.key, self.value, self.allowed
+        )
     }
 }
 
@@ -28,12 +32,27 @@ impl fmt::Display for Problem {
 pub struct Problems(pub Vec<Problem>);
 
 impl Problems {
-    pub fn push(&mut self, key: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) {
-        self.0.push(Problem { key: key.into(), value: value.to_string(), allowed: allowed.into() });
+    pub fn push(
+        &mut self,
+        key: impl Into<String>,
+        value: impl fmt::Display,
+        allowed: impl Into<String>,
+    ) {
+        self.0.push(Problem {
+            key: key.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        });
     }
 
     /// Records a problem unless `lo <= value <= hi` (NaN is always a problem).
-    pub fn range<T: PartialOrd + fmt::Display + Copy>(&mut self, key: impl fmt::Display, value: T, lo: T, hi: T) {
+    pub fn range<T: PartialOrd + fmt::Display + Copy>(
+        &mut self,
+        key: impl fmt::Display,
+        value: T,
+        lo: T,
+        hi: T,
+    ) {
         if !(value >= lo && value <= hi) {
             self.push(key.to_string(), value, format!("a value in [{lo}, {hi}]"));
         }
@@ -53,5 +72,9 @@ pub trait Validate {
 
 /// Joins a parent key path and a field name: `key("sim", "depth_mm") == "sim.depth_mm"`.
 pub fn key(at: &str, field: &str) -> String {
-    if at.is_empty() { field.to_string() } else { format!("{at}.{field}") }
+    if at.is_empty() {
+        field.to_string()
+    } else {
+        format!("{at}.{field}")
+    }
 }
