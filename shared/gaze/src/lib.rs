@@ -1,0 +1,1 @@
+//! russ-gaze (being written).

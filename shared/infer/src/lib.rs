@@ -1,0 +1,1 @@
+//! russ-infer (being written).

@@ -1,0 +1,1 @@
+//! russ-robot (being written).

@@ -1,0 +1,1 @@
+//! russ-sim (being written).

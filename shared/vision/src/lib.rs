@@ -1,0 +1,1 @@
+//! russ-vision (being written).
