@@ -1,0 +1,235 @@
+//! Raw gaze heatmaps: the gaze points of one frame interval set to one on an image-sized grid,
+//! convolved with the paper's all-ones kernel and normalised to `[0, 1]`.
+//!
+//! The paper defines the kernel as 30 x 30 at 256 x 256. At other resolutions it is scaled with
+//! the image: each side is `round(30 * side_px / 256)` (half away from zero, at least 1), which
+//! gives 15 at 128 and 8 at 64.
+//!
+//! The convolution uses the anchor of OpenCV's `filter2D` and of SciPy's
+//! `convolve2d(mode="same")` with zero padding: output `(r, c)` is the sum of the grid over rows
+//! `r - kh/2 ..= r - kh/2 + kh - 1` and columns `c - kw/2 ..= c - kw/2 + kw - 1` (integer
+//! division), so a Python reimplementation with either library reproduces these maps exactly.
+//! It is computed with two running-sum passes (rows, then columns) over integer counts, so the
+//! cost is `O(h * w)` whatever the kernel size, and the box sums are exact.
+
+use crate::error::{VisionError, check_len, check_params};
+use russ_core::validate::{Problems, Validate, key};
+
+/// Image side at which the paper defines its kernel, px.
+pub const REFERENCE_SIDE_PX: usize = 256;
+/// Side of the paper's all-ones kernel at [`REFERENCE_SIDE_PX`], px.
+pub const PAPER_KERNEL_PX: usize = 30;
+
+/// Largest heatmap side accepted, px (keeps the integer box sums far from overflow).
+const MAX_SIDE_PX: usize = 4096;
+
+/// Kernel side for an image side of `side_px`, scaled from `reference_kernel_px` at 256 px.
+pub fn scaled_kernel_px(reference_kernel_px: usize, side_px: usize) -> usize {
+    let scaled = reference_kernel_px as f64 * side_px as f64 / REFERENCE_SIDE_PX as f64;
+    (scaled.round() as usize).max(1)
+}
+
+/// Size of the raw gaze heatmap and its kernel (config section of the gaze service).
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HeatmapParams {
+    /// Heatmap height, px (rows). Default 64, the `lite` estimator's history size.
+    pub height_px: usize,
+    /// Heatmap width, px (columns). Default 64.
+    pub width_px: usize,
+    /// Kernel side at a 256 x 256 image, px; scaled to the heatmap size. Default 30 (the paper).
+    pub reference_kernel_px: usize,
+}
+
+impl Default for HeatmapParams {
+    fn default() -> Self {
+        Self {
+            height_px: 64,
+            width_px: 64,
+            reference_kernel_px: PAPER_KERNEL_PX,
+        }
+    }
+}
+
+impl Validate for HeatmapParams {
+    fn validate(&self, at: &str, problems: &mut Problems) {
+        problems.range(key(at, "height_px"), self.height_px, 1, MAX_SIDE_PX);
+        problems.range(key(at, "width_px"), self.width_px, 1, MAX_SIDE_PX);
+        problems.range(
+            key(at, "reference_kernel_px"),
+            self.reference_kernel_px,
+            1,
+            REFERENCE_SIDE_PX,
+        );
+    }
+}
+
+/// Renders raw gaze heatmaps of one size; owns the scratch so rendering never allocates.
+#[derive(Debug, Clone)]
+pub struct GazeHeatmapper {
+    height: usize,
+    width: usize,
+    kernel_h: usize,
+    kernel_w: usize,
+    /// 1 where at least one point fell in the pixel.
+    grid: Vec<u8>,
+    /// Horizontal box sums of `grid`.
+    row_sums: Vec<u32>,
+    /// Running vertical sums of `row_sums`, one per column.
+    column_window: Vec<u32>,
+}
+
+impl GazeHeatmapper {
+    /// A renderer for `params` (validated here).
+    pub fn new(params: &HeatmapParams) -> Result<Self, VisionError> {
+        check_params(params, "heatmap")?;
+        let (h, w) = (params.height_px, params.width_px);
+        Ok(Self {
+            height: h,
+            width: w,
+            kernel_h: scaled_kernel_px(params.reference_kernel_px, h),
+            kernel_w: scaled_kernel_px(params.reference_kernel_px, w),
+            grid: vec![0; h * w],
+            row_sums: vec![0; h * w],
+            column_window: vec![0; w],
+        })
+    }
+
+    /// Heatmap height, px.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Heatmap width, px.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Kernel size `[rows, columns]`, px.
+    pub fn kernel_px(&self) -> [usize; 2] {
+        [self.kernel_h, self.kernel_w]
+    }
+
+    /// Renders the heatmap of `points_px` (`[x, y]` continuous pixel coordinates of this heatmap)
+    /// into `out` (`height * width`, row-major) and returns how many points fell on the image.
+    ///
+    /// A point sets its pixel `(floor(y), floor(x))` to one; several points in one pixel count
+    /// once (the paper sets sampled points "to one"). Non-finite points and points outside the
+    /// image are skipped. With no point on the image `out` is all zero ("no attention").
+    pub fn render(&mut self, points_px: &[[f32; 2]], out: &mut [f32]) -> Result<usize, VisionError> {
+        check_len("heatmap output", self.height * self.width, out.len())?;
+        self.grid.fill(0);
+        let mut inside = 0;
+        for &[x, y] in points_px {
+            // `x >= 0.0` is false for NaN, so NaN is skipped with the out-of-range points.
+            if x >= 0.0 && y >= 0.0 && x < self.width as f32 && y < self.height as f32 {
+                self.grid[y as usize * self.width + x as usize] = 1;
+                inside += 1;
+            }
+        }
+        if inside == 0 {
+            out.fill(0.0);
+            return Ok(0);
+        }
+        let max = box_sum_same(
+            &self.grid,
+            [self.height, self.width],
+            [self.kernel_h, self.kernel_w],
+            &mut self.row_sums,
+            &mut self.column_window,
+            out,
+        );
+        let scale = 1.0 / max as f32;
+        for v in out.iter_mut() {
+            *v *= scale;
+        }
+        Ok(inside)
+    }
+}
+
+/// Box sum of `grid` over a `kernel` window with the "same" anchor described in the module doc,
+/// written to `out` as f32; returns the largest sum. Scratch: `row_sums` (h * w) and
+/// `column_window` (w).
+fn box_sum_same(
+    grid: &[u8],
+    [h, w]: [usize; 2],
+    [kh, kw]: [usize; 2],
+    row_sums: &mut [u32],
+    column_window: &mut [u32],
+    out: &mut [f32],
+) -> u32 {
+    // Window of output index i: input i - before ..= i + after.
+    let (before_w, after_w) = (kw / 2, kw - 1 - kw / 2);
+    for (src, dst) in grid.chunks_exact(w).zip(row_sums.chunks_exact_mut(w)) {
+        let mut sum: u32 = src[..after_w.min(w)].iter().map(|&v| u32::from(v)).sum();
+        for c in 0..w {
+            if c + after_w < w {
+                sum += u32::from(src[c + after_w]);
+            }
+            if c > before_w {
+                sum -= u32::from(src[c - before_w - 1]);
+            }
+            dst[c] = sum;
+        }
+    }
+    let (before_h, after_h) = (kh / 2, kh - 1 - kh / 2);
+    column_window.fill(0);
+    for row in row_sums.chunks_exact(w).take(after_h.min(h)) {
+        for (acc, &v) in column_window.iter_mut().zip(row) {
+            *acc += v;
+        }
+    }
+    let mut max = 0;
+    for r in 0..h {
+        if r + after_h < h {
+            let entering = &row_sums[(r + after_h) * w..][..w];
+            for (acc, &v) in column_window.iter_mut().zip(entering) {
+                *acc += v;
+            }
+        }
+        if r > before_h {
+            let leaving = &row_sums[(r - before_h - 1) * w..][..w];
+            for (acc, &v) in column_window.iter_mut().zip(leaving) {
+                *acc -= v;
+            }
+        }
+        for (o, &acc) in out[r * w..][..w].iter_mut().zip(column_window.iter()) {
+            *o = acc as f32;
+            max = max.max(acc);
+        }
+    }
+    max
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_scales_with_the_image() {
+        assert_eq!(scaled_kernel_px(30, 256), 30);
+        assert_eq!(scaled_kernel_px(30, 128), 15);
+        assert_eq!(scaled_kernel_px(30, 64), 8);
+        assert_eq!(scaled_kernel_px(30, 4), 1);
+    }
+
+    #[test]
+    fn rejects_bad_params_naming_the_key() {
+        let err = GazeHeatmapper::new(&HeatmapParams {
+            width_px: 0,
+            ..HeatmapParams::default()
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("heatmap.width_px"), "{err}");
+    }
+
+    #[test]
+    fn rejects_wrong_output_length() {
+        let mut hm = GazeHeatmapper::new(&HeatmapParams::default()).unwrap();
+        let mut out = vec![0.0; 10];
+        assert!(matches!(
+            hm.render(&[[1.0, 1.0]], &mut out),
+            Err(VisionError::LengthMismatch { .. })
+        ));
+    }
+}
