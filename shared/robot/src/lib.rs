@@ -1,1 +1,13 @@
-//! russ-robot (being written).
+//! The robot side of gaze-russ: a KUKA LBR iiwa 7 R800 driven over FRI.
+//!
+//! * [`fri`]: a KUKA FRI 1.15 compatible codec (monitoring and command messages).
+//! * [`session`]: the FRI session state machines of the client (controller) and of the robot
+//!   (robot-sim), pure logic with time passed in.
+//! * [`kinematics`]: forward kinematics, geometric Jacobian and damped-least-squares inverse
+//!   kinematics of the iiwa 7 R800 with an ultrasound probe as tool.
+//! * [`control`]: the scan controller of the paper (centring, confidence-based orientation,
+//!   force admittance, advance), its command guards and scan state machine.
+//!
+//! Everything that runs in the 1 kHz loop works on fixed-size arrays and does not allocate.
+
+pub mod fri;
