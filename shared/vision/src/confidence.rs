@@ -141,7 +141,11 @@ fn frac_range(lo: f64, hi: f64, n: usize) -> [usize; 2] {
 
 impl ConfidenceMapper {
     /// A mapper for `height x width` frames with `params` (validated here).
-    pub fn new(height: usize, width: usize, params: &ConfidenceParams) -> Result<Self, VisionError> {
+    pub fn new(
+        height: usize,
+        width: usize,
+        params: &ConfidenceParams,
+    ) -> Result<Self, VisionError> {
         check_size("confidence map", height, width)?;
         check_params(params, "confidence")?;
         Ok(Self {
@@ -171,7 +175,11 @@ impl ConfidenceMapper {
         pixels: &[P],
         pixel_spacing_x_mm: f64,
     ) -> Result<ConfidenceResult, VisionError> {
-        check_len("confidence map frame", self.height * self.width, pixels.len())?;
+        check_len(
+            "confidence map frame",
+            self.height * self.width,
+            pixels.len(),
+        )?;
         if !(pixel_spacing_x_mm.is_finite() && pixel_spacing_x_mm > 0.0) {
             return Err(VisionError::NotPositive {
                 what: "pixel spacing x (mm)",

@@ -41,7 +41,11 @@ pub(crate) fn check_params(
 }
 
 /// Checks that `len` equals `expected`.
-pub(crate) fn check_len(what: &'static str, expected: usize, len: usize) -> Result<(), VisionError> {
+pub(crate) fn check_len(
+    what: &'static str,
+    expected: usize,
+    len: usize,
+) -> Result<(), VisionError> {
     if expected == len {
         Ok(())
     } else {
@@ -54,7 +58,11 @@ pub(crate) fn check_len(what: &'static str, expected: usize, len: usize) -> Resu
 }
 
 /// Checks that an image has at least one pixel.
-pub(crate) fn check_size(what: &'static str, height: usize, width: usize) -> Result<(), VisionError> {
+pub(crate) fn check_size(
+    what: &'static str,
+    height: usize,
+    width: usize,
+) -> Result<(), VisionError> {
     if height == 0 || width == 0 {
         Err(VisionError::EmptyImage {
             what,

@@ -116,7 +116,11 @@ impl GazeHeatmapper {
     /// A point sets its pixel `(floor(y), floor(x))` to one; several points in one pixel count
     /// once (the paper sets sampled points "to one"). Non-finite points and points outside the
     /// image are skipped. With no point on the image `out` is all zero ("no attention").
-    pub fn render(&mut self, points_px: &[[f32; 2]], out: &mut [f32]) -> Result<usize, VisionError> {
+    pub fn render(
+        &mut self,
+        points_px: &[[f32; 2]],
+        out: &mut [f32],
+    ) -> Result<usize, VisionError> {
         check_len("heatmap output", self.height * self.width, out.len())?;
         self.grid.fill(0);
         let mut inside = 0;

@@ -123,8 +123,8 @@ impl ComponentLabeler {
         check_len("component mask", self.height * self.width, mask.len())?;
         let w = self.width;
         let mut next = 1u32;
-        for i in 0..mask.len() {
-            if !mask[i].is_set() {
+        for (i, pixel) in mask.iter().enumerate() {
+            if !pixel.is_set() {
                 self.labels[i] = 0;
                 continue;
             }
@@ -295,7 +295,9 @@ mod tests {
     #[test]
     fn checkerboard_worst_case_fits_the_buffers() {
         let (h, w) = (7, 9);
-        let mask: Vec<u8> = (0..h * w).map(|i| u8::from((i / w + i % w) % 2 == 0)).collect();
+        let mask: Vec<u8> = (0..h * w)
+            .map(|i| u8::from((i / w + i % w) % 2 == 0))
+            .collect();
         let mut labeler = ComponentLabeler::new(h, w).unwrap();
         let n = labeler.label(&mask, Connectivity::Four).unwrap().len();
         assert_eq!(n, (h * w).div_ceil(2));
@@ -306,7 +308,12 @@ mod tests {
     #[test]
     fn empty_mask_has_no_components() {
         let mut labeler = ComponentLabeler::new(4, 4).unwrap();
-        assert!(labeler.label(&[0.2f32; 16], Connectivity::Eight).unwrap().is_empty());
+        assert!(
+            labeler
+                .label(&[0.2f32; 16], Connectivity::Eight)
+                .unwrap()
+                .is_empty()
+        );
         assert!(labeler.largest().is_none());
     }
 }

@@ -116,14 +116,14 @@ impl PseudoHeatmapGenerator {
         })
     }
 
-    /// Draws one map around the label centre `label_centre_px` (`[x, y]`, px of the heatmap)
-    /// into `out` (`height * width`). See the module doc for the draw order.
-    pub fn generate<R: Rng + ?Sized>(
+    /// Draws the centroid and the N points around the label centre `label_centre_px` (`[x, y]`,
+    /// px of the heatmap) without rendering; returns the centroid. The points are then in
+    /// [`points`](Self::points). See the module doc for the draw order.
+    pub fn sample_points<R: Rng + ?Sized>(
         &mut self,
         rng: &mut R,
         label_centre_px: [f64; 2],
-        out: &mut [f32],
-    ) -> Result<PseudoSample, VisionError> {
+    ) -> [f64; 2] {
         let mut normal = || -> f64 { rng.sample(StandardNormal) };
         let centroid = [
             label_centre_px[0] + self.centroid_std_px[0] * normal(),
@@ -135,9 +135,21 @@ impl PseudoHeatmapGenerator {
             let y = centroid[1] + self.point_std_px[1] * normal();
             self.points.push([x as f32, y as f32]);
         }
+        centroid
+    }
+
+    /// Draws one map around the label centre `label_centre_px` (`[x, y]`, px of the heatmap)
+    /// into `out` (`height * width`): [`sample_points`](Self::sample_points), then rendered.
+    pub fn generate<R: Rng + ?Sized>(
+        &mut self,
+        rng: &mut R,
+        label_centre_px: [f64; 2],
+        out: &mut [f32],
+    ) -> Result<PseudoSample, VisionError> {
+        let centroid_px = self.sample_points(rng, label_centre_px);
         let points_inside = self.renderer.render(&self.points, out)?;
         Ok(PseudoSample {
-            centroid_px: centroid,
+            centroid_px,
             points_inside,
         })
     }
