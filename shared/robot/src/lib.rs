@@ -11,3 +11,4 @@
 //! Everything that runs in the 1 kHz loop works on fixed-size arrays and does not allocate.
 
 pub mod fri;
+pub mod kinematics;
