@@ -131,7 +131,8 @@ fn command_vectors_decode_to_the_listed_values() {
             message.header.reflected_sequence_counter,
             901 + index as u32
         );
-        let expected = [0.0, 0.5, 0.0, *joint_4, 0.0, 0.900_000_000_000_000_02, 0.0];
+        // The README writes joint 6 as 0.90000000000000002, the shortest form of the double 0.9.
+        let expected = [0.0, 0.5, 0.0, *joint_4, 0.0, 0.9, 0.0];
         assert_eq!(message.command_data.joint_position_rad, expected);
         assert_eq!(message.command_data.cartesian_wrench_feed_forward, None);
         assert_eq!(message.command_data.joint_torque_nm, None);
