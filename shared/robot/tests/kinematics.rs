@@ -15,6 +15,12 @@ fn random_joints(rng: &mut ChaCha8Rng, fraction_of_range: f64) -> JointArray {
     })
 }
 
+fn within_limits(q: &JointArray) -> bool {
+    q.iter()
+        .zip(JOINT_POSITION_LIMITS_RAD)
+        .all(|(q, limit)| q.abs() <= limit)
+}
+
 #[test]
 fn zero_pose_puts_the_flange_straight_up_at_1_266_m() {
     let flange = flange_pose(&[0.0; 7]);
@@ -78,9 +84,7 @@ fn ik_round_trips_random_reachable_poses() {
         let error = pose_error(&kinematics.tip_pose(&q), &target);
         assert!(error.fixed_rows::<3>(0).norm() < 1e-5, "case {case}");
         assert!(error.fixed_rows::<3>(3).norm() < 1e-4, "case {case}");
-        for i in 0..7 {
-            assert!(q[i].abs() <= JOINT_POSITION_LIMITS_RAD[i]);
-        }
+        assert!(within_limits(&q), "case {case}");
     }
 }
 
@@ -100,9 +104,7 @@ fn ik_toward_an_unreachable_target_stays_within_limits() {
         }) => {
             // The arm reaches at most about 1.4 m from the shoulder.
             assert!(position_error_m > 1.0);
-            for i in 0..7 {
-                assert!(joint_position_rad[i].abs() <= JOINT_POSITION_LIMITS_RAD[i]);
-            }
+            assert!(within_limits(&joint_position_rad));
         }
         other => panic!("expected NotConverged, got {other:?}"),
     }
@@ -129,8 +131,8 @@ fn ik_step_is_bounded_and_null_space_moves_away_from_limits() {
     // A far target gives a step no larger than max_joint_step_rad.
     let far = target * Translation3::new(0.0, 0.0, 0.5);
     let step = kinematics.ik_step(&q, &far, &params);
-    for i in 0..7 {
-        assert!((step.joint_position_rad[i] - q[i]).abs() <= params.max_joint_step_rad + 1e-12);
+    for (next, now) in step.joint_position_rad.iter().zip(q) {
+        assert!((next - now).abs() <= params.max_joint_step_rad + 1e-12);
     }
 }
 
