@@ -1,0 +1,302 @@
+//! Per-stage and end-to-end latency histograms built from [`Trace`] stamps.
+//!
+//! A stage records its own figures from the stamps it wrote ([`LatencyRecorder::record_stage`]);
+//! the last consumer of a frame (the controller) records the whole trace at once
+//! ([`LatencyRecorder::record_trace`]), which combines stamps written by every process the frame
+//! passed through. Recording never allocates: all histograms are sized at creation.
+//!
+//! The recorder is read from outside its process through [`LatencySnapshot`], a fixed-size
+//! message each service publishes about once a second (`russ latency` prints them).
+
+use crate::clock::{Stage, Trace};
+use hdrhistogram::Histogram;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+/// Default frame-to-command budget (DESIGN.md section 4: the paper's 36.1 ms).
+pub const DEFAULT_BUDGET_NS: u64 = 36_000_000;
+/// Longest latency a histogram can hold; larger values are clamped (and still counted as misses).
+const MAX_TRACKABLE_NS: u64 = 60_000_000_000;
+
+/// Rows a snapshot can carry: two per stage and the end-to-end row.
+pub const MAX_LATENCY_ROWS: usize = 2 * Stage::COUNT + 1;
+
+fn new_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, MAX_TRACKABLE_NS, 3).expect("constant histogram bounds are valid")
+}
+
+/// One histogram with its count of values over the budget.
+struct Series {
+    histogram: Histogram<u64>,
+    misses: u64,
+}
+
+impl Series {
+    fn new() -> Self {
+        Series {
+            histogram: new_histogram(),
+            misses: 0,
+        }
+    }
+
+    fn record(&mut self, value_ns: u64, budget_ns: Option<u64>) {
+        self.histogram.saturating_record(value_ns.max(1));
+        if budget_ns.is_some_and(|b| value_ns > b) {
+            self.misses += 1;
+        }
+    }
+
+    fn row(&self, name: &str) -> LatencyRow {
+        let h = &self.histogram;
+        LatencyRow {
+            name: fixed_name(name),
+            count: h.len(),
+            p50_ns: h.value_at_quantile(0.50),
+            p90_ns: h.value_at_quantile(0.90),
+            p99_ns: h.value_at_quantile(0.99),
+            p999_ns: h.value_at_quantile(0.999),
+            max_ns: h.max(),
+            misses: self.misses,
+        }
+    }
+}
+
+/// Latency histograms of one process.
+pub struct LatencyRecorder {
+    budget_ns: u64,
+    /// `done - received` of each stage: the stage's own work.
+    processing: Vec<Series>,
+    /// `done - capture` of each stage: how old the frame is when the stage is done with it.
+    since_capture: Vec<Series>,
+    /// Capture to the first robot command computed from the frame.
+    end_to_end: Series,
+}
+
+impl LatencyRecorder {
+    /// `budget_ns` is the frame-to-command budget; values above it count as misses in the
+    /// since-capture and end-to-end rows.
+    pub fn new(budget_ns: u64) -> Self {
+        LatencyRecorder {
+            budget_ns,
+            processing: (0..Stage::COUNT).map(|_| Series::new()).collect(),
+            since_capture: (0..Stage::COUNT).map(|_| Series::new()).collect(),
+            end_to_end: Series::new(),
+        }
+    }
+
+    pub fn budget_ns(&self) -> u64 {
+        self.budget_ns
+    }
+
+    /// Records what `stage` stamped into `trace`. Stamps that are unset or run backwards (a
+    /// corrupt or foreign trace) are ignored rather than recorded as huge values.
+    pub fn record_stage(&mut self, stage: Stage, trace: &Trace) {
+        let s = trace.stamp(stage);
+        if !s.is_set() {
+            return;
+        }
+        let i = stage as usize;
+        if s.received_ns != 0 && s.done_ns >= s.received_ns {
+            self.processing[i].record(s.done_ns - s.received_ns, None);
+        }
+        if trace.capture_ns != 0 && s.done_ns >= trace.capture_ns {
+            self.since_capture[i].record(s.done_ns - trace.capture_ns, Some(self.budget_ns));
+        }
+    }
+
+    /// Records every stage stamped in `trace` and the end-to-end latency up to `end_ns` (the
+    /// time the first command from this frame was computed). Returns the end-to-end latency,
+    /// or `None` if `end_ns` is before the capture.
+    pub fn record_trace(&mut self, trace: &Trace, end_ns: u64) -> Option<u64> {
+        for stage in Stage::ALL {
+            self.record_stage(stage, trace);
+        }
+        let e2e = end_ns.checked_sub(trace.capture_ns)?;
+        self.end_to_end.record(e2e, Some(self.budget_ns));
+        Some(e2e)
+    }
+
+    /// A fixed-size copy of the current figures, for publishing to other processes.
+    pub fn snapshot(&self, process: &str, pid: u32, t_ns: u64) -> LatencySnapshot {
+        let mut snap = LatencySnapshot {
+            process: fixed_name(process),
+            pid,
+            t_ns,
+            budget_ns: self.budget_ns,
+            ..LatencySnapshot::default()
+        };
+        let mut rows = Vec::with_capacity(MAX_LATENCY_ROWS);
+        for stage in Stage::ALL {
+            let i = stage as usize;
+            if !self.processing[i].histogram.is_empty() {
+                rows.push(self.processing[i].row(stage.name()));
+            }
+            if !self.since_capture[i].histogram.is_empty() {
+                rows.push(self.since_capture[i].row(&format!("capture->{}", stage.name())));
+            }
+        }
+        if !self.end_to_end.histogram.is_empty() {
+            rows.push(self.end_to_end.row("end-to-end"));
+        }
+        snap.n_rows = rows.len() as u32;
+        for (slot, row) in snap.rows.iter_mut().zip(rows) {
+            *slot = row;
+        }
+        snap
+    }
+}
+
+/// Length of the fixed name fields in messages.
+pub const NAME_LEN: usize = 32;
+
+/// Writes `name` into a fixed, zero-padded byte array (truncated at a char boundary).
+pub fn fixed_name(name: &str) -> [u8; NAME_LEN] {
+    let mut out = [0u8; NAME_LEN];
+    let mut end = name.len().min(NAME_LEN);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&name.as_bytes()[..end]);
+    out
+}
+
+/// Reads back a name written by [`fixed_name`]; invalid UTF-8 reads as `"?"`.
+pub fn name_str(bytes: &[u8; NAME_LEN]) -> &str {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
+    std::str::from_utf8(&bytes[..end]).unwrap_or("?")
+}
+
+/// One row of a latency table, all times in ns.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::LatencyRow")]
+pub struct LatencyRow {
+    pub name: [u8; NAME_LEN],
+    pub count: u64,
+    pub p50_ns: u64,
+    pub p90_ns: u64,
+    pub p99_ns: u64,
+    pub p999_ns: u64,
+    pub max_ns: u64,
+    /// Values over the budget (only counted for since-capture and end-to-end rows).
+    pub misses: u64,
+}
+
+/// The latency table of one process, as published on the latency channel.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::LatencySnapshot")]
+pub struct LatencySnapshot {
+    pub process: [u8; NAME_LEN],
+    pub pid: u32,
+    pub n_rows: u32,
+    pub t_ns: u64,
+    pub budget_ns: u64,
+    pub rows: [LatencyRow; MAX_LATENCY_ROWS],
+}
+
+impl LatencySnapshot {
+    pub fn rows(&self) -> &[LatencyRow] {
+        &self.rows[..(self.n_rows as usize).min(MAX_LATENCY_ROWS)]
+    }
+}
+
+/// Formats snapshots as the table `russ latency` prints (milliseconds).
+pub fn format_table(snapshots: &[LatencySnapshot]) -> String {
+    use std::fmt::Write;
+    let ms = |ns: u64| ns as f64 / 1e6;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<12} {:<22} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}",
+        "process", "series", "count", "p50 ms", "p90 ms", "p99 ms", "p99.9 ms", "max ms", "misses"
+    );
+    for snap in snapshots {
+        for row in snap.rows() {
+            let _ = writeln!(
+                out,
+                "{:<12} {:<22} {:>8} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>7}",
+                name_str(&snap.process),
+                name_str(&row.name),
+                row.count,
+                ms(row.p50_ns),
+                ms(row.p90_ns),
+                ms(row.p99_ns),
+                ms(row.p999_ns),
+                ms(row.max_ns),
+                row.misses
+            );
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trace_with(delays_ms: &[(Stage, u64, u64)]) -> Trace {
+        let mut t = Trace::new(1, 1_000_000_000);
+        for &(stage, recv_ms, done_ms) in delays_ms {
+            t.set_received(stage, t.capture_ns + recv_ms * 1_000_000);
+            t.set_done(stage, t.capture_ns + done_ms * 1_000_000);
+        }
+        t
+    }
+
+    fn row<'a>(snap: &'a LatencySnapshot, name: &str) -> &'a LatencyRow {
+        snap.rows()
+            .iter()
+            .find(|r| name_str(&r.name) == name)
+            .unwrap_or_else(|| panic!("no row {name}"))
+    }
+
+    #[test]
+    fn stage_and_end_to_end_figures_follow_the_stamps() {
+        let mut rec = LatencyRecorder::new(DEFAULT_BUDGET_NS);
+        let t = trace_with(&[
+            (Stage::Grabber, 0, 2),
+            (Stage::Segmenter, 5, 15),
+            (Stage::Controller, 16, 17),
+        ]);
+        assert_eq!(
+            rec.record_trace(&t, t.capture_ns + 40_000_000),
+            Some(40_000_000)
+        );
+        let snap = rec.snapshot("test", 1, 0);
+        let within =
+            |v: u64, ms: u64| (v as f64 - ms as f64 * 1e6).abs() < ms as f64 * 1e6 * 1e-3 + 1.0;
+        assert!(within(row(&snap, "segmenter").p50_ns, 10));
+        assert!(within(row(&snap, "capture->segmenter").max_ns, 15));
+        assert!(within(row(&snap, "end-to-end").p50_ns, 40));
+        assert_eq!(
+            row(&snap, "end-to-end").misses,
+            1,
+            "40 ms is over the 36 ms budget"
+        );
+        assert_eq!(row(&snap, "capture->segmenter").misses, 0);
+        assert!(
+            snap.rows()
+                .iter()
+                .all(|r| !name_str(&r.name).contains("estimator"))
+        );
+    }
+
+    #[test]
+    fn backwards_stamps_are_ignored() {
+        let mut rec = LatencyRecorder::new(DEFAULT_BUDGET_NS);
+        let mut t = Trace::new(1, 1000);
+        t.set_received(Stage::Estimator, 500);
+        t.set_done(Stage::Estimator, 400);
+        rec.record_stage(Stage::Estimator, &t);
+        assert_eq!(rec.snapshot("x", 0, 0).n_rows, 0);
+        assert_eq!(rec.record_trace(&t, 10), None);
+    }
+
+    #[test]
+    fn names_round_trip_and_truncate() {
+        assert_eq!(name_str(&fixed_name("segmenter")), "segmenter");
+        let long = "x".repeat(40);
+        assert_eq!(name_str(&fixed_name(&long)).len(), NAME_LEN);
+    }
+}

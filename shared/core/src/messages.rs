@@ -1,0 +1,318 @@
+//! Every message that crosses a process boundary (DESIGN.md section 2).
+//!
+//! # Sizes
+//! Image and tensor sizes are a config choice, so per-frame messages are **slice payloads with a
+//! typed header**: the header (`*Header` types here) carries the trace and the dimensions, the
+//! payload is a `[u8]` or `[f32]` slice of exactly `width * height` (times frames) elements,
+//! written in place into shared memory. The channel layer (`russ-ipc`) records the shape as a
+//! service attribute when it creates a service and requires it when it opens one, so two
+//! processes configured with different sizes get a clear "shape mismatch" error at open instead
+//! of reading garbage; each received sample is checked against its header as well.
+//!
+//! Fixed-size messages (robot state, probe truth, heartbeats, gaze samples) are plain values.
+//!
+//! All types are `#[repr(C)]`, `Copy`, heap-free and carry a stable `type_name`, which iceoryx2
+//! compares (with size and alignment) when a process opens a service.
+
+use crate::clock::Trace;
+use crate::latency::NAME_LEN;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+
+/// Vessel instances a frame's truth or a mask header can describe.
+pub const MAX_VESSELS: usize = 4;
+/// Widest image (scan lines) whose per-line contact fits into [`SimTruthHeader`].
+pub const MAX_SCAN_LINES: usize = 512;
+/// Joints of the LBR iiwa.
+pub const JOINTS: usize = 7;
+
+/// A rigid pose: position in metres and orientation as a unit quaternion `[x, y, z, w]`.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::Pose")]
+pub struct Pose {
+    pub position_m: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Pose {
+            position_m: [0.0; 3],
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+        }
+    }
+}
+
+impl From<&Isometry3<f64>> for Pose {
+    fn from(iso: &Isometry3<f64>) -> Self {
+        let t = iso.translation.vector;
+        let q = iso.rotation.quaternion();
+        Pose {
+            position_m: [t.x, t.y, t.z],
+            orientation_xyzw: [q.i, q.j, q.k, q.w],
+        }
+    }
+}
+
+impl From<&Pose> for Isometry3<f64> {
+    fn from(p: &Pose) -> Self {
+        let [x, y, z, w] = p.orientation_xyzw;
+        let [px, py, pz] = p.position_m;
+        Isometry3::from_parts(
+            Translation3::new(px, py, pz),
+            UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+        )
+    }
+}
+
+/// Where a frame came from.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum FrameSource {
+    #[default]
+    Sim = 0,
+    Replay = 1,
+    V4l2 = 2,
+}
+
+/// Header of a B-mode frame; payload: `width * height` u8 pixels, row-major, row 0 at the skin.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::UsFrameHeader")]
+pub struct UsFrameHeader {
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+    /// Pixel size, `[lateral, axial]`, in mm.
+    pub pixel_spacing_mm: [f32; 2],
+    /// Probe pose at capture, robot base frame (valid only if `pose_valid != 0`).
+    pub probe_pose: Pose,
+    pub pose_valid: u8,
+    /// A [`FrameSource`] discriminant.
+    pub source: u8,
+}
+
+/// What the simulator knows about one vessel instance in a frame.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::VesselTruth")]
+pub struct VesselTruth {
+    /// Stable vessel id of the phantom (0 = empty slot).
+    pub id: u8,
+    pub area_px: u32,
+    pub centroid_px: [f32; 2],
+    /// Centroid in the image frame, `[lateral, depth]`, mm.
+    pub centroid_mm: [f32; 2],
+}
+
+/// Header of the simulator's truth for one frame (same `trace.seq` as the frame); payload:
+/// `width * height` u8 where bit `k` set means the pixel is inside the vessel in slot `k` of
+/// `vessels` (several vessels can overlap near a bifurcation).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::SimTruthHeader")]
+pub struct SimTruthHeader {
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+    pub n_vessels: u32,
+    pub vessels: [VesselTruth; MAX_VESSELS],
+    /// Fraction of each scan line (image column) whose probe element touches the skin, 0..1.
+    pub contact: [f32; MAX_SCAN_LINES],
+}
+
+impl Default for SimTruthHeader {
+    fn default() -> Self {
+        SimTruthHeader {
+            trace: Trace::default(),
+            width: 0,
+            height: 0,
+            n_vessels: 0,
+            vessels: [VesselTruth::default(); MAX_VESSELS],
+            contact: [0.0; MAX_SCAN_LINES],
+        }
+    }
+}
+
+/// One eye-tracker sample, mapped to image pixels and to the host clock.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::GazeSample")]
+pub struct GazeSample {
+    /// Host `CLOCK_MONOTONIC` ns (tracker time with the estimated offset removed).
+    pub t_ns: u64,
+    /// Pixel coordinates in the frame (column, row).
+    pub x_px: f32,
+    pub y_px: f32,
+    /// Non-zero when the tracker marked the sample valid and it fell on the image.
+    pub valid: u8,
+}
+
+/// Header of a per-frame raw gaze heatmap; payload: `width * height` f32 in [0, 1].
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::GazeHeatmapHeader")]
+pub struct GazeHeatmapHeader {
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+    /// Samples that fell in the frame's interval, and how many of them were valid.
+    pub n_samples: u32,
+    pub n_valid: u32,
+}
+
+/// Header of the estimator's input; payload: the gaze window (`frames * height * width` f32,
+/// oldest frame first) followed by the mask window of the same shape.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::HistoryWindowHeader")]
+pub struct HistoryWindowHeader {
+    pub trace: Trace,
+    pub frames: u32,
+    pub width: u32,
+    pub height: u32,
+    /// Frames of real history in the window (the rest, at the old end, are zero).
+    pub filled: u32,
+    /// Mask frames that were missing when their gaze heatmap arrived (zero frames), in total.
+    pub missing_masks: u64,
+}
+
+/// How an attention map was made.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum AttentionSource {
+    #[default]
+    Model = 0,
+    Heuristic = 1,
+    RawGaze = 2,
+    Zero = 3,
+}
+
+/// Header of an attention heatmap; payload: `width * height` f32 in [0, 1].
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::AttentionHeader")]
+pub struct AttentionHeader {
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+    /// An [`AttentionSource`] discriminant.
+    pub source: u8,
+}
+
+/// The target vessel picked out of a predicted mask.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::TargetVessel")]
+pub struct TargetVessel {
+    /// Non-zero if a target was found in the mask.
+    pub found: u8,
+    pub area_px: u32,
+    pub area_mm2: f32,
+    pub centroid_px: [f32; 2],
+    /// `[lateral from the image centre, depth]`, mm.
+    pub centroid_mm: [f32; 2],
+}
+
+/// The scan-line confidence result of a frame (paper III-C).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::ConfidenceSummary")]
+pub struct ConfidenceSummary {
+    pub x_c_px: f32,
+    pub d_c_mm: f32,
+    pub theta_c_rad: f32,
+    pub mean_confidence: f32,
+}
+
+/// Header of a segmentation result; payload: `width * height` u8 mask (0 or 1).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::VesselMaskHeader")]
+pub struct VesselMaskHeader {
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+    pub pixel_spacing_mm: [f32; 2],
+    pub target: TargetVessel,
+    pub confidence: ConfidenceSummary,
+    /// Non-zero if the segmenter used an older attention map than this frame's.
+    pub stale_attention: u8,
+}
+
+/// The controller's view of the robot, published at up to the control rate.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::RobotState")]
+pub struct RobotState {
+    pub t_ns: u64,
+    /// Sequence counter of the last monitoring message.
+    pub fri_sequence: u32,
+    pub session_state: u8,
+    pub quality: u8,
+    pub safety_state: u8,
+    /// Scan state machine state (discriminant owned by the controller).
+    pub scan_state: u8,
+    pub measured_q_rad: [f64; JOINTS],
+    pub commanded_q_rad: [f64; JOINTS],
+    pub external_torque_nm: [f64; JOINTS],
+    /// Probe tip pose, robot base frame.
+    pub probe_pose: Pose,
+    /// Estimated contact force along probe z, N.
+    pub force_z_n: f64,
+    pub force_setpoint_n: f64,
+    /// Age of the vision result used this cycle, ns (u64::MAX if none).
+    pub vision_age_ns: u64,
+    pub lost_packets: u64,
+    pub guard_interventions: u64,
+}
+
+/// The simulated robot's true probe pose (robot-sim -> grabber), for rendering.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::ProbeTruth")]
+pub struct ProbeTruth {
+    pub t_ns: u64,
+    /// Probe tip pose in the phantom frame.
+    pub pose_in_phantom: Pose,
+    pub contact_force_n: f64,
+}
+
+/// A request to the controller's scan state machine (`russ scan start|stop`).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::ScanRequest")]
+pub struct ScanRequest {
+    pub t_ns: u64,
+    /// 1 = start, 2 = stop.
+    pub kind: u8,
+}
+
+/// Liveness of a service, published every few hundred ms to the supervisor.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::Heartbeat")]
+pub struct Heartbeat {
+    pub service: [u8; NAME_LEN],
+    pub pid: u32,
+    pub t_ns: u64,
+    pub count: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_round_trips_through_nalgebra() {
+        let iso = Isometry3::new(
+            nalgebra::Vector3::new(0.1, -0.2, 0.3),
+            nalgebra::Vector3::new(0.3, 0.2, -0.1),
+        );
+        let back: Isometry3<f64> = (&Pose::from(&iso)).into();
+        assert!((back.translation.vector - iso.translation.vector).norm() < 1e-12);
+        assert!(back.rotation.angle_to(&iso.rotation) < 1e-12);
+    }
+}

@@ -1,0 +1,189 @@
+//! Every channel of the system, with its service name and capacities, in one place.
+
+use russ_core::latency::LatencySnapshot;
+use russ_core::messages::*;
+use std::fmt::Debug;
+
+/// The capacities of a service, fixed when the first process creates it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacity {
+    /// Samples a late-joining subscriber receives from each publisher's past.
+    pub history: usize,
+    /// Samples a subscriber can have queued; when full the oldest is replaced.
+    pub subscriber_buffer: usize,
+    /// Samples a subscriber can hold at once (including ones it still reads from).
+    pub subscriber_borrowed: usize,
+    /// Samples a publisher can have loaned and not yet sent.
+    pub publisher_loans: usize,
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+}
+
+/// A per-frame channel: a typed header and a slice payload whose length the [`crate::Shape`] fixes.
+pub trait SliceChannel {
+    const NAME: &'static str;
+    type Header: Debug + Default + Copy + iceoryx2::prelude::ZeroCopySend + 'static;
+    type Elem: Debug + Default + Copy + iceoryx2::prelude::ZeroCopySend + 'static;
+    const CAPACITY: Capacity;
+}
+
+/// A channel of small fixed-size values.
+pub trait ValueChannel {
+    const NAME: &'static str;
+    type Msg: Debug + Default + Copy + iceoryx2::prelude::ZeroCopySend + 'static;
+    const CAPACITY: Capacity;
+}
+
+/// Per-frame data: one publisher, a few subscribers, a short buffer so a consumer that is
+/// briefly late still sees every frame, and the newest frame for a consumer that (re)joins.
+const PER_FRAME: Capacity = Capacity {
+    history: 1,
+    subscriber_buffer: 4,
+    subscriber_borrowed: 4,
+    publisher_loans: 2,
+    max_publishers: 2,
+    max_subscribers: 8,
+    max_nodes: 16,
+};
+
+macro_rules! slice_channel {
+    ($(#[$doc:meta])* $name:ident, $service:literal, $header:ty, $elem:ty, $cap:expr) => {
+        $(#[$doc])*
+        pub struct $name;
+        impl SliceChannel for $name {
+            const NAME: &'static str = $service;
+            type Header = $header;
+            type Elem = $elem;
+            const CAPACITY: Capacity = $cap;
+        }
+    };
+}
+
+macro_rules! value_channel {
+    ($(#[$doc:meta])* $name:ident, $service:literal, $msg:ty, $cap:expr) => {
+        $(#[$doc])*
+        pub struct $name;
+        impl ValueChannel for $name {
+            const NAME: &'static str = $service;
+            type Msg = $msg;
+            const CAPACITY: Capacity = $cap;
+        }
+    };
+}
+
+slice_channel!(
+    /// B-mode frames from the grabber.
+    Frames, "russ/frame", UsFrameHeader, u8, PER_FRAME
+);
+slice_channel!(
+    /// The simulator's per-frame truth, published beside each simulated frame.
+    SimTruth, "russ/sim-truth", SimTruthHeader, u8, PER_FRAME
+);
+slice_channel!(
+    /// One raw gaze heatmap per frame.
+    GazeHeatmaps, "russ/gaze-heatmap", GazeHeatmapHeader, f32, PER_FRAME
+);
+slice_channel!(
+    /// The estimator's input windows (64 gaze + 64 mask frames).
+    HistoryWindows, "russ/history-window", HistoryWindowHeader, f32, PER_FRAME
+);
+slice_channel!(
+    /// Attention heatmaps from the estimator.
+    Attention, "russ/attention", AttentionHeader, f32, PER_FRAME
+);
+slice_channel!(
+    /// Segmentation results with the target vessel and the confidence-map result.
+    Masks, "russ/mask", VesselMaskHeader, u8, PER_FRAME
+);
+
+value_channel!(
+    /// Gaze samples as ingested (for recording); a tracker at 133 Hz fills 64 in about 0.5 s.
+    GazeSamples,
+    "russ/gaze-sample",
+    GazeSample,
+    Capacity {
+        history: 0,
+        subscriber_buffer: 64,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// The controller's robot state; consumers read the newest.
+    RobotStates,
+    "russ/robot-state",
+    RobotState,
+    Capacity {
+        history: 1,
+        subscriber_buffer: 16,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 1,
+        max_subscribers: 8,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// The simulated robot's true probe pose, for the renderer.
+    ProbeTruths,
+    "russ/probe-truth",
+    ProbeTruth,
+    Capacity {
+        history: 1,
+        subscriber_buffer: 4,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 1,
+        max_subscribers: 4,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// Scan start/stop requests to the controller.
+    ScanRequests,
+    "russ/scan-request",
+    ScanRequest,
+    Capacity {
+        history: 0,
+        subscriber_buffer: 4,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 4,
+        max_subscribers: 2,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// Heartbeats of every service to the supervisor.
+    Heartbeats,
+    "russ/heartbeat",
+    Heartbeat,
+    Capacity {
+        history: 0,
+        subscriber_buffer: 64,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 16,
+        max_subscribers: 4,
+        max_nodes: 24
+    }
+);
+value_channel!(
+    /// Latency tables of every service; a new reader gets each publisher's last one.
+    Latency,
+    "russ/latency",
+    LatencySnapshot,
+    Capacity {
+        history: 1,
+        subscriber_buffer: 32,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 16,
+        max_subscribers: 4,
+        max_nodes: 24
+    }
+);
