@@ -1,1 +1,36 @@
-//! russ-gaze (being written).
+//! Eye-tracker side of gaze-russ.
+//!
+//! - [`datagram`]: gaze datagram format v1 (UDP from a tracker bridge), encoder and decoder.
+//! - [`checks`]: per-sample checks (flags, time, NaN, range), each rejection counted.
+//! - [`mapping`]: where the image sits on the operator's screen; screen <-> pixel coordinates.
+//! - [`clock`]: tracker clock -> host `CLOCK_MONOTONIC`, by a sliding-window minimum with drift.
+//! - [`ingest`]: the whole input path with its [`GazeIngestCounters`].
+//! - [`operator`]: a simulated sonographer's gaze (fixations, glances, blinks, intention switches).
+//! - [`replay`]: recorded gaze as a CSV file.
+//!
+//! Times are i64 ns. Screen coordinates are normalised (0..1, origin top-left, y down). Pixel
+//! coordinates are continuous `[x, y]` = `[column, row]` with pixel centres at `+0.5`, as in
+//! `russ-vision`.
+
+pub mod checks;
+pub mod clock;
+pub mod datagram;
+pub mod ingest;
+pub mod mapping;
+pub mod operator;
+pub mod replay;
+pub mod sample;
+
+pub use checks::{Rejection, SampleChecker};
+pub use clock::{ClockAligner, ClockParams};
+pub use datagram::{DatagramError, DatagramHeader, EncodeError, decode, encode};
+pub use ingest::{
+    CheckParams, GazeIngest, GazeIngestCounters, GazeIngestParams, GazeParamsError, GazePoint,
+};
+pub use mapping::{ScreenMapping, ScreenMappingParams};
+pub use operator::{
+    FrameGeometry, IntentionSwitch, OperatorModel, OperatorParams, OperatorTruth, SimulatedGaze,
+    VisibleVessel,
+};
+pub use replay::{ReplayError, ReplayReader, ReplayWriter};
+pub use sample::{EyeSample, TrackerSample, Validity};
