@@ -12,3 +12,4 @@
 
 pub mod fri;
 pub mod kinematics;
+pub mod session;
