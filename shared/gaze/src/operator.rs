@@ -179,8 +179,18 @@ impl Validate for OperatorParams {
         if self.schedule.is_empty() {
             problems.push(key(at, "schedule"), "[]", "at least one intention switch");
         }
+        for (i, switch) in self.schedule.iter().enumerate() {
+            problems.range(
+                key(at, &format!("schedule[{i}].from_time_s")),
+                switch.from_time_s,
+                0.0,
+                1e7,
+            );
+        }
         for (i, pair) in self.schedule.windows(2).enumerate() {
-            if !(pair[1].from_time_s > pair[0].from_time_s) {
+            let increasing = pair[1].from_time_s.partial_cmp(&pair[0].from_time_s)
+                == Some(std::cmp::Ordering::Greater);
+            if !increasing {
                 problems.push(
                     key(at, &format!("schedule[{}].from_time_s", i + 1)),
                     pair[1].from_time_s,

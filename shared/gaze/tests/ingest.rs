@@ -1,0 +1,124 @@
+//! The input path: each per-sample rejection reason is counted, off-image and stale samples too.
+
+use russ_gaze::{
+    GazeIngest, GazeIngestParams, ScreenMapping, ScreenMappingParams, TrackerSample, Validity,
+    encode,
+};
+
+const MS: i64 = 1_000_000;
+
+fn ingest() -> GazeIngest {
+    GazeIngest::new(&GazeIngestParams::default(), 256, 256).unwrap()
+}
+
+#[test]
+fn each_bad_sample_is_counted_under_its_reason() {
+    let mut ingest = ingest();
+    let mut points = Vec::new();
+    let t0 = 5_000 * MS;
+    let arrival = |ts: i64| ts + 2 * MS;
+    // The default layout puts the image at x 0.25..0.75, y 0.1..0.9 of the screen.
+    let centre = [0.5f32, 0.5];
+    let cases: Vec<TrackerSample> = vec![
+        TrackerSample::gaze(t0, centre),                        // accepted
+        TrackerSample::gaze(t0, centre),                        // same time: non-monotonic
+        TrackerSample::gaze(-1, centre),                        // negative time
+        TrackerSample::gaze(t0 + MS, [f32::NAN, 0.5]),          // NaN
+        TrackerSample::gaze(t0 + 2 * MS, [0.5, f32::INFINITY]), // infinite
+        TrackerSample::gaze(t0 + 3 * MS, [1.2, 0.5]),           // beyond the 0.05 margin
+        TrackerSample::gaze(t0 + 4 * MS, [1.04, 0.5]),          // within the margin, off the image
+        TrackerSample::gaze(t0 + 5 * MS, [0.1, 0.5]),           // on screen, off the image
+        TrackerSample::invalid(t0 + 6 * MS),                    // blink
+        TrackerSample {
+            validity: Validity(Validity::GAZE | 1 << 7),
+            ..TrackerSample::gaze(t0 + 7 * MS, centre)
+        }, // undefined flag
+        TrackerSample::gaze(t0 + 8 * MS, [0.26, 0.11]),         // accepted, near the top-left
+    ];
+    for s in cases {
+        ingest.ingest_sample(s, arrival(s.timestamp_ns.max(t0)), &mut points);
+    }
+    let c = ingest.counters();
+    assert_eq!(c.samples_accepted, 2);
+    assert_eq!(c.samples_non_monotonic, 1);
+    assert_eq!(c.samples_negative_time, 1);
+    assert_eq!(c.samples_nan, 1);
+    assert_eq!(c.samples_infinite, 1);
+    assert_eq!(c.samples_out_of_range, 1);
+    assert_eq!(c.samples_off_image, 2);
+    assert_eq!(c.samples_tracker_invalid, 1);
+    assert_eq!(c.samples_undefined_flags, 1);
+    assert_eq!(points.len(), 2);
+    // Screen centre -> image centre; (0.26, 0.11) -> (0.01 / 0.5, 0.01 / 0.8) * 256.
+    assert!((points[0].pixel_xy[0] - 128.0).abs() < 1e-3);
+    assert!((points[0].pixel_xy[1] - 128.0).abs() < 1e-3);
+    assert!((points[1].pixel_xy[0] - 5.12).abs() < 1e-3);
+    assert!((points[1].pixel_xy[1] - 3.2).abs() < 1e-3);
+    // Aligned host time = tracker time + the 2 ms offset seen.
+    assert_eq!(points[0].host_ns, t0 + 2 * MS);
+}
+
+#[test]
+fn stale_samples_are_dropped_and_counted() {
+    let mut ingest = ingest();
+    let mut points = Vec::new();
+    // Establish the offset with a prompt sample, then deliver one 300 ms late (limit 200 ms).
+    ingest.ingest_sample(
+        TrackerSample::gaze(1_000 * MS, [0.5, 0.5]),
+        1_001 * MS,
+        &mut points,
+    );
+    ingest.ingest_sample(
+        TrackerSample::gaze(1_010 * MS, [0.5, 0.5]),
+        1_311 * MS,
+        &mut points,
+    );
+    ingest.ingest_sample(
+        TrackerSample::gaze(1_320 * MS, [0.5, 0.5]),
+        1_330 * MS,
+        &mut points,
+    );
+    let c = ingest.counters();
+    assert_eq!((c.samples_accepted, c.samples_stale), (2, 1));
+}
+
+#[test]
+fn datagram_sequence_gaps_and_reordering_are_counted() {
+    let mut ingest = ingest();
+    let mut points = Vec::new();
+    let mut bytes = Vec::new();
+    for (i, seq) in [7u32, 8, 11, 10, 12].into_iter().enumerate() {
+        let t = 1_000 * MS + i as i64 * 10 * MS;
+        encode(seq, &[TrackerSample::gaze(t, [0.5, 0.5])], &mut bytes).unwrap();
+        ingest.ingest_datagram(&bytes, t + MS, &mut points).unwrap();
+    }
+    let c = ingest.counters();
+    assert_eq!(c.datagrams_accepted, 5);
+    assert_eq!(c.datagrams_lost, 2 + 1);
+    assert_eq!(c.datagrams_out_of_sequence, 1);
+    assert!(
+        ingest
+            .ingest_datagram(b"nonsense bytes!!", 0, &mut points)
+            .is_err()
+    );
+    assert_eq!(ingest.counters().datagrams_bad_magic, 1);
+}
+
+#[test]
+fn mapping_round_trips_and_rejects_bad_layouts() {
+    let params = ScreenMappingParams::default();
+    let m = ScreenMapping::new(&params, 256, 200);
+    let p = m.to_pixel(m.to_screen([17.5, 190.25])).unwrap();
+    assert!((p[0] - 17.5).abs() < 1e-3 && (p[1] - 190.25).abs() < 1e-3);
+    assert!(m.to_pixel(m.to_screen([256.0, 5.0])).is_none());
+    let bad = GazeIngestParams {
+        screen: ScreenMappingParams {
+            image_left: 0.6,
+            image_width: 0.5,
+            ..ScreenMappingParams::default()
+        },
+        ..GazeIngestParams::default()
+    };
+    let err = GazeIngest::new(&bad, 64, 64).unwrap_err().to_string();
+    assert!(err.contains("gaze.screen.image_width"), "{err}");
+}
