@@ -1,0 +1,115 @@
+"""Human intention estimator: gaze and mask histories -> attention heatmap (paper sec. III-B).
+
+Two 3D-conv encoders, one over the gaze-heatmap history and one over the mask history, both
+[1, 1, T, H, W], with 2x 3D max pooling between stages (time and space shrink together). At each
+scale the 3D features are folded to 2D: a 1x1x1 conv squeezes the channels, then time is stacked
+into channels (a static reshape) and a 1x1 2D conv mixes them. A 2D decoder climbs from the
+deepest scale with skips from both encoders; a 1x1 conv and a sigmoid give the attention heatmap.
+"""
+
+import torch
+from torch import nn
+
+
+class Conv3dBlock(nn.Module):
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Conv3d(in_channels, out_channels, 3, padding=1, bias=False),
+            nn.BatchNorm3d(out_channels),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(out_channels, out_channels, 3, padding=1, bias=False),
+            nn.BatchNorm3d(out_channels),
+            nn.ReLU(inplace=True),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+class Conv2dBlock(nn.Module):
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False),
+            nn.BatchNorm2d(out_channels),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(out_channels, out_channels, 3, padding=1, bias=False),
+            nn.BatchNorm2d(out_channels),
+            nn.ReLU(inplace=True),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+class TimeFold(nn.Module):
+    """[B, C, T, H, W] -> [B, out, H, W]: 1x1x1 conv to `squeeze` channels, stack time, 1x1 conv."""
+
+    def __init__(self, channels: int, frames: int, squeeze: int, out_channels: int):
+        super().__init__()
+        self.squeeze = nn.Conv3d(channels, squeeze, 1)
+        self.mix = nn.Sequential(nn.Conv2d(squeeze * frames, out_channels, 1), nn.ReLU(inplace=True))
+        self.folded = squeeze * frames
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, _, _, h, w = x.shape
+        return self.mix(self.squeeze(x).reshape(b, self.folded, h, w))
+
+
+class Encoder3d(nn.Module):
+    def __init__(self, widths: tuple[int, ...]):
+        super().__init__()
+        chans = [1, *widths]
+        self.stages = nn.ModuleList(Conv3dBlock(a, b) for a, b in zip(chans[:-1], chans[1:]))
+        self.pool = nn.MaxPool3d(2)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        features = []
+        for i, stage in enumerate(self.stages):
+            x = stage(x if i == 0 else self.pool(x))
+            features.append(x)
+        return features
+
+
+class IntentionEstimator(nn.Module):
+    """Inputs `gaze_history` and `mask_history` [1, 1, T, size, size] in [0, 1] (oldest frame
+    first); output `attention` [1, 1, size, size] in [0, 1]."""
+
+    def __init__(self, frames: int, size: int, widths: tuple[int, ...], squeeze: int):
+        super().__init__()
+        self.frames, self.size = frames, size
+        self.gaze_encoder = Encoder3d(widths)
+        self.mask_encoder = Encoder3d(widths)
+        scales = [frames >> i for i in range(len(widths))]
+        self.gaze_folds = nn.ModuleList(TimeFold(w, t, squeeze, w) for w, t in zip(widths, scales))
+        self.mask_folds = nn.ModuleList(TimeFold(w, t, squeeze, w) for w, t in zip(widths, scales))
+        self.up = nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
+        deepest = widths[-1]
+        self.decoders = nn.ModuleList()
+        below = 2 * deepest
+        self.bottom = Conv2dBlock(below, deepest)
+        below = deepest
+        for w in reversed(widths[:-1]):
+            self.decoders.append(Conv2dBlock(below + 2 * w, w))
+            below = w
+        self.head = nn.Conv2d(widths[0], 1, 1)
+
+    def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
+        gaze = [fold(f) for fold, f in zip(self.gaze_folds, self.gaze_encoder(gaze_history))]
+        mask = [fold(f) for fold, f in zip(self.mask_folds, self.mask_encoder(mask_history))]
+        x = self.bottom(torch.cat([gaze[-1], mask[-1]], dim=1))
+        for i, decoder in enumerate(self.decoders):
+            level = len(gaze) - 2 - i
+            x = decoder(torch.cat([self.up(x), gaze[level], mask[level]], dim=1))
+        return torch.sigmoid(self.head(x))
+
+
+def lite() -> IntentionEstimator:
+    """CPU variant: T = 64, 64x64 histories, channels 2-4-8-16."""
+    return IntentionEstimator(64, 64, (2, 4, 8, 16), squeeze=1)
+
+
+def paper() -> IntentionEstimator:
+    """The paper's sizes: T = 64, 256x256 histories, channels 12-24-48-96."""
+    return IntentionEstimator(64, 256, (12, 24, 48, 96), squeeze=2)
