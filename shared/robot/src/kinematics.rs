@@ -9,7 +9,7 @@
 //! on stack values (`[f64; 7]`, nalgebra static matrices): nothing allocates.
 
 use nalgebra::{
-    Isometry3, Matrix3, Matrix6, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6,
+    Isometry3, Matrix3, Matrix6, Rotation3, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6,
 };
 use russ_core::validate::{Problems, Validate, key};
 use serde::Deserialize;
@@ -250,7 +250,9 @@ fn chain(q: &JointArray) -> Chain {
 fn isometry(rotation: &Matrix3<f64>, position: &Vector3<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::from(*position),
-        UnitQuaternion::from_matrix(rotation),
+        // Closed form (Shepperd); `from_matrix` would iterate to re-orthonormalise, which the
+        // product of exact DH rotations does not need.
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*rotation)),
     )
 }
 
