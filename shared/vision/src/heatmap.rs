@@ -124,10 +124,13 @@ impl GazeHeatmapper {
         check_len("heatmap output", self.height * self.width, out.len())?;
         self.grid.fill(0);
         let mut inside = 0;
+        let mut point_rows = [usize::MAX, 0];
         for &[x, y] in points_px {
             // `x >= 0.0` is false for NaN, so NaN is skipped with the out-of-range points.
             if x >= 0.0 && y >= 0.0 && x < self.width as f32 && y < self.height as f32 {
-                self.grid[y as usize * self.width + x as usize] = 1;
+                let row = y as usize;
+                self.grid[row * self.width + x as usize] = 1;
+                point_rows = [point_rows[0].min(row), point_rows[1].max(row)];
                 inside += 1;
             }
         }
@@ -135,16 +138,17 @@ impl GazeHeatmapper {
             out.fill(0.0);
             return Ok(0);
         }
-        let max = box_sum_same(
+        let (max, [first_row, last_row]) = box_sum_same(
             &self.grid,
             [self.height, self.width],
             [self.kernel_h, self.kernel_w],
+            point_rows,
             &mut self.row_sums,
             &mut self.column_window,
             out,
         );
         let scale = 1.0 / max as f32;
-        for v in out.iter_mut() {
+        for v in out[first_row * self.width..(last_row + 1) * self.width].iter_mut() {
             *v *= scale;
         }
         Ok(inside)
@@ -152,19 +156,25 @@ impl GazeHeatmapper {
 }
 
 /// Box sum of `grid` over a `kernel` window with the "same" anchor described in the module doc,
-/// written to `out` as f32; returns the largest sum. Scratch: `row_sums` (h * w) and
-/// `column_window` (w).
+/// written to `out` as f32; returns the largest sum and the output rows `[first, last]` that may
+/// be non-zero. Only grid rows `point_rows[0] ..=
+/// point_rows[1]` may hold points: the sums are computed for them and the output rows they
+/// reach, the rest of `out` is zero (a frame's gaze covers a small part of the image).
+/// Scratch: `row_sums` (h * w) and `column_window` (w).
 fn box_sum_same(
     grid: &[u8],
     [h, w]: [usize; 2],
     [kh, kw]: [usize; 2],
+    point_rows: [usize; 2],
     row_sums: &mut [u32],
     column_window: &mut [u32],
     out: &mut [f32],
-) -> u32 {
+) -> (u32, [usize; 2]) {
+    let [first, last] = point_rows;
     // Window of output index i: input i - before ..= i + after.
     let (before_w, after_w) = (kw / 2, kw - 1 - kw / 2);
-    for (src, dst) in grid.chunks_exact(w).zip(row_sums.chunks_exact_mut(w)) {
+    let grid_rows = grid.chunks_exact(w).zip(row_sums.chunks_exact_mut(w));
+    for (src, dst) in grid_rows.skip(first).take(last + 1 - first) {
         let mut sum: u32 = src[..after_w.min(w)].iter().map(|&v| u32::from(v)).sum();
         for c in 0..w {
             if c + after_w < w {
@@ -177,32 +187,44 @@ fn box_sum_same(
         }
     }
     let (before_h, after_h) = (kh / 2, kh - 1 - kh / 2);
+    // Output rows whose window reaches a point row.
+    let out_first = first.saturating_sub(after_h);
+    let out_last = (last + before_h).min(h - 1);
+    out[..out_first * w].fill(0.0);
+    out[(out_last + 1) * w..].fill(0.0);
+    let has_points = |row: usize| (first..=last).contains(&row);
+    // Adds (or, with `add` false, subtracts) the horizontal sums of `row` to the window.
+    let add_row = |window: &mut [u32], row: usize, add: bool| {
+        let values = &row_sums[row * w..][..w];
+        for (acc, &v) in window.iter_mut().zip(values) {
+            if add {
+                *acc += v;
+            } else {
+                *acc -= v;
+            }
+        }
+    };
+    // The window of `out_first` minus its last row, which the loop adds.
     column_window.fill(0);
-    for row in row_sums.chunks_exact(w).take(after_h.min(h)) {
-        for (acc, &v) in column_window.iter_mut().zip(row) {
-            *acc += v;
+    for row in out_first.saturating_sub(before_h)..(out_first + after_h).min(h) {
+        if has_points(row) {
+            add_row(column_window, row, true);
         }
     }
     let mut max = 0;
-    for r in 0..h {
-        if r + after_h < h {
-            let entering = &row_sums[(r + after_h) * w..][..w];
-            for (acc, &v) in column_window.iter_mut().zip(entering) {
-                *acc += v;
-            }
+    for r in out_first..=out_last {
+        if r + after_h < h && has_points(r + after_h) {
+            add_row(column_window, r + after_h, true);
         }
-        if r > before_h {
-            let leaving = &row_sums[(r - before_h - 1) * w..][..w];
-            for (acc, &v) in column_window.iter_mut().zip(leaving) {
-                *acc -= v;
-            }
+        if r > before_h && has_points(r - before_h - 1) {
+            add_row(column_window, r - before_h - 1, false);
         }
         for (o, &acc) in out[r * w..][..w].iter_mut().zip(column_window.iter()) {
             *o = acc as f32;
             max = max.max(acc);
         }
     }
-    max
+    (max, [out_first, out_last])
 }
 
 #[cfg(test)]

@@ -26,9 +26,16 @@
 
 use crate::error::{VisionError, check_params};
 use crate::heatmap::{GazeHeatmapper, HeatmapParams, REFERENCE_SIDE_PX};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
+
+pub use rand_chacha::ChaCha8Rng;
 use russ_core::validate::{Problems, Validate, key};
+
+/// The random stream of the reference draws: `ChaCha8Rng::seed_from_u64(seed)`.
+pub fn seeded_rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
 
 /// Largest number of points per pseudo heatmap accepted.
 const MAX_POINTS: usize = 100_000;

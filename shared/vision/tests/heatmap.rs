@@ -39,9 +39,9 @@ fn naive_heatmap(points: &[[f32; 2]], h: usize, w: usize, kh: usize, kw: usize) 
 fn running_sums_match_the_naive_convolution_on_random_inputs() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for case in 0..40 {
-        let h = rng.random_range(1..80);
-        let w = rng.random_range(1..80);
-        let reference_kernel_px = rng.random_range(1..=60);
+        let h = rng.random_range(1..50);
+        let w = rng.random_range(1..50);
+        let reference_kernel_px = rng.random_range(1..=160);
         let params = HeatmapParams {
             height_px: h,
             width_px: w,
@@ -50,12 +50,22 @@ fn running_sums_match_the_naive_convolution_on_random_inputs() {
         let mut hm = GazeHeatmapper::new(&params).unwrap();
         let [kh, kw] = hm.kernel_px();
         let n = rng.random_range(0..30);
-        // Include points off the image and NaN to exercise the skipping.
+        // Every other case clusters the points like a fixation (few rows hold points); points
+        // off the image and NaN exercise the skipping.
+        let spread = if case % 2 == 0 {
+            3.0
+        } else {
+            2.0 * (w + h) as f32
+        };
+        let centre = [
+            rng.random_range(0.0..w as f32),
+            rng.random_range(0.0..h as f32),
+        ];
         let mut points: Vec<[f32; 2]> = (0..n)
             .map(|_| {
                 [
-                    rng.random_range(-5.0..w as f32 + 5.0),
-                    rng.random_range(-5.0..h as f32 + 5.0),
+                    (centre[0] + rng.random_range(-spread..spread)).clamp(-5.0, w as f32 + 5.0),
+                    (centre[1] + rng.random_range(-spread..spread)).clamp(-5.0, h as f32 + 5.0),
                 ]
             })
             .collect();
