@@ -1,0 +1,740 @@
+//! B-mode renderer for a linear probe.
+//!
+//! Per frame, for the image plane under the probe's pose:
+//! 1. contact per scan line from the probe face and the skin ([`contact_profile`]);
+//! 2. along every scan line, the tissue class of each pixel (layers from the skin depth, bone,
+//!    vessel walls and lumens), its echogenicity times the fibre texture, times a complex
+//!    scatterer amplitude from a lattice fixed in the phantom (coherent speckle), times the
+//!    two-way attenuation accumulated so far along the line (so lumens give posterior
+//!    enhancement and bone a shadow), the TGC and the line's contact fraction;
+//! 3. separable complex PSF (Gaussian, axial then lateral) on two independent scatterer looks
+//!    (spatial compounding, as linear-array scanners do), envelope power averaged over the looks
+//!    plus receiver noise, log compression, a light speckle-reduction smoothing, 8 bits.
+//!
+//! Everything per frame works in buffers of [`RenderScratch`] and [`FrameTruth`], allocated
+//! once; [`render`] allocates nothing.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use russ_core::validate::{Problems, Validate, key};
+use serde::{Deserialize, Serialize};
+
+use crate::contact::contact_profile;
+use crate::error::{SimError, check};
+use crate::noise::{hash3, speckle_lattice};
+use crate::phantom::{Phantom, Tissue, VESSEL_COUNT};
+use crate::probe::ProbeParams;
+
+const MM: f64 = 1e-3;
+/// Most vessel instances one frame can report (the phantom has [`VESSEL_COUNT`]).
+pub const MAX_VESSELS: usize = 4;
+/// Rows between exact skin-depth evaluations along a scan line; depths in between are
+/// interpolated linearly (the skin is smooth on this scale).
+const KNOT_ROWS: usize = 32;
+
+/// Echogenicity (relative backscatter amplitude, 1) and attenuation (dB/cm/MHz) of one tissue.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct TissueAcoustics {
+    /// Backscatter amplitude relative to the scatterer field, 1.
+    pub echogenicity: f32,
+    /// One-way attenuation, dB/cm/MHz.
+    pub attenuation_db_cm_mhz: f32,
+}
+
+impl Default for TissueAcoustics {
+    fn default() -> Self {
+        TissueAcoustics {
+            echogenicity: 1.0,
+            attenuation_db_cm_mhz: 0.6,
+        }
+    }
+}
+
+const fn acoustics(echogenicity: f32, attenuation_db_cm_mhz: f32) -> TissueAcoustics {
+    TissueAcoustics {
+        echogenicity,
+        attenuation_db_cm_mhz,
+    }
+}
+
+/// Acoustic properties per tissue class.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct Acoustics {
+    pub skin: TissueAcoustics,
+    pub fat: TissueAcoustics,
+    pub fascia: TissueAcoustics,
+    pub muscle: TissueAcoustics,
+    pub vessel_wall: TissueAcoustics,
+    /// Blood: near-anechoic and weakly attenuating (posterior enhancement).
+    pub blood: TissueAcoustics,
+    /// Bone surface: very bright and strongly attenuating (acoustic shadow).
+    pub bone_cortex: TissueAcoustics,
+    pub bone: TissueAcoustics,
+}
+
+impl Default for Acoustics {
+    fn default() -> Self {
+        Acoustics {
+            skin: acoustics(1.4, 0.8),
+            fat: acoustics(0.45, 0.5),
+            fascia: acoustics(2.4, 0.8),
+            muscle: acoustics(0.75, 0.6),
+            vessel_wall: acoustics(2.6, 0.8),
+            blood: acoustics(0.03, 0.15),
+            bone_cortex: acoustics(5.0, 12.0),
+            bone: acoustics(0.3, 20.0),
+        }
+    }
+}
+
+impl Acoustics {
+    fn entries(&self) -> [(&'static str, &TissueAcoustics); 8] {
+        [
+            ("skin", &self.skin),
+            ("fat", &self.fat),
+            ("fascia", &self.fascia),
+            ("muscle", &self.muscle),
+            ("vessel_wall", &self.vessel_wall),
+            ("blood", &self.blood),
+            ("bone_cortex", &self.bone_cortex),
+            ("bone", &self.bone),
+        ]
+    }
+}
+
+impl Validate for Acoustics {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        for (name, t) in self.entries() {
+            let at = key(at, name);
+            p.range(key(&at, "echogenicity"), t.echogenicity, 0.0, 20.0);
+            p.range(
+                key(&at, "attenuation_db_cm_mhz"),
+                t.attenuation_db_cm_mhz,
+                0.0,
+                50.0,
+            );
+        }
+    }
+}
+
+/// Imaging parameters of the renderer.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderParams {
+    /// Centre frequency, MHz (scales the attenuation).
+    pub frequency_mhz: f64,
+    /// Axial PSF full width at half maximum, mm.
+    pub axial_resolution_mm: f64,
+    /// Lateral PSF full width at half maximum, mm.
+    pub lateral_resolution_mm: f64,
+    /// Scatterer lattice spacing in the image plane directions (phantom x and z), mm.
+    pub scatterer_spacing_mm: f64,
+    /// Scatterer lattice spacing along the arm (phantom y, about the elevation direction), mm:
+    /// sets over what probe travel the speckle decorrelates (elevation beam thickness).
+    pub elevation_correlation_mm: f64,
+    /// Time-gain compensation slope, dB/cm of depth (compensates the two-way attenuation).
+    pub tgc_db_per_cm: f64,
+    /// Overall gain, dB.
+    pub gain_db: f64,
+    /// Displayed dynamic range of the log compression, dB.
+    pub dynamic_range_db: f64,
+    /// Receiver noise amplitude relative to the scatterer field, 1.
+    pub noise_floor: f64,
+    /// Sigma of the Gaussian speckle-reduction filter applied to the log-compressed image, as
+    /// scanners do, pixels (0 = off).
+    pub speckle_reduction_px: f64,
+    /// Acoustic properties per tissue.
+    pub acoustics: Acoustics,
+}
+
+impl Default for RenderParams {
+    fn default() -> Self {
+        RenderParams {
+            frequency_mhz: 10.0,
+            axial_resolution_mm: 0.35,
+            lateral_resolution_mm: 0.6,
+            scatterer_spacing_mm: 0.08,
+            elevation_correlation_mm: 0.3,
+            tgc_db_per_cm: 10.0,
+            gain_db: 0.0,
+            dynamic_range_db: 55.0,
+            noise_floor: 0.01,
+            speckle_reduction_px: 0.8,
+            acoustics: Acoustics::default(),
+        }
+    }
+}
+
+impl Validate for RenderParams {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(key(at, "frequency_mhz"), self.frequency_mhz, 1.0, 30.0);
+        p.range(
+            key(at, "axial_resolution_mm"),
+            self.axial_resolution_mm,
+            0.05,
+            3.0,
+        );
+        p.range(
+            key(at, "lateral_resolution_mm"),
+            self.lateral_resolution_mm,
+            0.05,
+            5.0,
+        );
+        p.range(
+            key(at, "scatterer_spacing_mm"),
+            self.scatterer_spacing_mm,
+            0.01,
+            1.0,
+        );
+        p.range(
+            key(at, "elevation_correlation_mm"),
+            self.elevation_correlation_mm,
+            0.01,
+            5.0,
+        );
+        p.range(key(at, "tgc_db_per_cm"), self.tgc_db_per_cm, 0.0, 40.0);
+        p.range(key(at, "gain_db"), self.gain_db, -40.0, 40.0);
+        p.range(
+            key(at, "dynamic_range_db"),
+            self.dynamic_range_db,
+            10.0,
+            100.0,
+        );
+        p.range(key(at, "noise_floor"), self.noise_floor, 0.0, 1.0);
+        p.range(
+            key(at, "speckle_reduction_px"),
+            self.speckle_reduction_px,
+            0.0,
+            5.0,
+        );
+        self.acoustics.validate(&key(at, "acoustics"), p);
+    }
+}
+
+/// Ground truth of one visible vessel instance.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VesselTruth {
+    /// Vessel id (see [`crate::phantom`]).
+    pub id: u8,
+    /// Lumen centroid from the mask, pixels `(column, row)` (pixel centres at integer + 0.5).
+    pub centroid_px: [f64; 2],
+    /// Lumen centroid from the mask, image frame `(x, z)`, mm.
+    pub centroid_mm: [f64; 2],
+    /// Where the vessel's centre curve crosses the image plane, image frame `(x, z)`, mm.
+    pub centre_mm: [f64; 2],
+    /// Lumen area, pixels.
+    pub area_px: usize,
+    /// Lumen area, mm^2.
+    pub area_mm2: f64,
+}
+
+/// Ground truth of one frame: lumen masks of the visible vessels and contact per scan line.
+/// Fixed capacity; [`render`] overwrites it in place.
+#[derive(Debug, Clone)]
+pub struct FrameTruth {
+    width: usize,
+    height: usize,
+    count: usize,
+    vessels: [VesselTruth; MAX_VESSELS],
+    masks: Vec<u8>,
+    contact: Vec<f32>,
+}
+
+impl FrameTruth {
+    /// Buffers for images of this probe.
+    pub fn new(probe: &ProbeParams) -> FrameTruth {
+        let pixels = probe.width_px * probe.height_px;
+        FrameTruth {
+            width: probe.width_px,
+            height: probe.height_px,
+            count: 0,
+            vessels: [VesselTruth::default(); MAX_VESSELS],
+            masks: vec![0; MAX_VESSELS * pixels],
+            contact: vec![0.0; probe.width_px],
+        }
+    }
+
+    /// The vessels visible in the frame (non-empty lumen mask), in id order.
+    pub fn vessels(&self) -> &[VesselTruth] {
+        &self.vessels[..self.count]
+    }
+
+    /// Row-major lumen mask (0 or 1, `height x width`) of `vessels()[slot]`.
+    pub fn mask(&self, slot: usize) -> &[u8] {
+        let n = self.width * self.height;
+        &self.masks[slot * n..(slot + 1) * n]
+    }
+
+    /// Mask of the vessel with this id, if it is visible.
+    pub fn mask_of(&self, id: u8) -> Option<&[u8]> {
+        let slot = self.vessels().iter().position(|v| v.id == id)?;
+        Some(self.mask(slot))
+    }
+
+    /// Contact fraction per scan line (image column), in [0, 1].
+    pub fn contact(&self) -> &[f32] {
+        &self.contact
+    }
+}
+
+/// A vessel's crossing of the image plane, for the per-pixel lumen test.
+#[derive(Debug, Clone, Copy, Default)]
+struct Crossing {
+    id: u8,
+    radius_m: f64,
+    wall_m: f64,
+    centre: Point3<f64>,
+    tangent: Vector3<f64>,
+    /// Centre in the image frame, m.
+    image_x_m: f64,
+    image_z_m: f64,
+    /// Pixel bounding box (inclusive column range, inclusive row range) of lumen + wall.
+    cols: (usize, usize),
+    rows: (usize, usize),
+}
+
+/// Preallocated buffers and tables of the renderer, for one probe and parameter set.
+#[derive(Debug, Clone)]
+pub struct RenderScratch {
+    probe: ProbeParams,
+    params: RenderParams,
+    /// Complex fields of the two looks `[re_a, im_a, re_b, im_b]`, column-major
+    /// (`column * height + row`), so scan lines are contiguous.
+    field: [Vec<f32>; 4],
+    /// Intermediate of the separable blur (one component at a time).
+    tmp: Vec<f32>,
+    axial_kernel: Vec<f32>,
+    lateral_kernel: Vec<f32>,
+    /// Speckle-reduction kernel (unit sum), empty when off.
+    smoothing_kernel: Vec<f32>,
+    /// TGC times gain per row, amplitude factor.
+    tgc: Vec<f32>,
+    /// Echogenicity and per-pixel two-way amplitude transmission, indexed by [`tissue_index`].
+    echo: [f32; 9],
+    transmission: [f32; 9],
+    crossings: [Crossing; VESSEL_COUNT],
+    /// Lumen pixel sums per crossing: count, sum of columns, sum of rows.
+    sums: [(usize, f64, f64); VESSEL_COUNT],
+}
+
+#[inline]
+fn tissue_index(t: Tissue) -> usize {
+    match t {
+        Tissue::Air => 0,
+        Tissue::Skin => 1,
+        Tissue::Fat => 2,
+        Tissue::Fascia => 3,
+        Tissue::Muscle => 4,
+        Tissue::VesselWall(_) => 5,
+        Tissue::Lumen(_) => 6,
+        Tissue::BoneCortex => 7,
+        Tissue::Bone => 8,
+    }
+}
+
+/// Gaussian kernel with this FWHM in pixels, normalised to unit energy (sum of squares 1), so
+/// that blurring white scatterers keeps their mean power and echogenicity stays calibrated.
+fn psf_kernel(fwhm_px: f64) -> Vec<f32> {
+    let mut k = gaussian(fwhm_px / 2.3548);
+    let energy = k.iter().map(|v| v * v).sum::<f32>().sqrt();
+    k.iter_mut().for_each(|v| *v /= energy);
+    k
+}
+
+/// Unnormalised Gaussian taps out to 3 sigma (sigma at least 0.3 px).
+fn gaussian(sigma_px: f64) -> Vec<f32> {
+    let sigma = sigma_px.max(0.3);
+    let half = (3.0 * sigma).ceil() as i64;
+    (-half..=half)
+        .map(|i| (-(i as f64).powi(2) / (2.0 * sigma * sigma)).exp() as f32)
+        .collect()
+}
+
+/// Gaussian smoothing kernel with unit sum; empty for sigma 0 (no smoothing).
+fn smoothing_kernel(sigma_px: f64) -> Vec<f32> {
+    if sigma_px <= 0.0 {
+        return Vec::new();
+    }
+    let mut k = gaussian(sigma_px);
+    let sum: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= sum);
+    k
+}
+
+impl RenderScratch {
+    /// Validates the parameters and allocates every buffer a frame needs.
+    pub fn new(probe: &ProbeParams, params: &RenderParams) -> Result<RenderScratch, SimError> {
+        let mut problems = Problems::default();
+        probe.validate("sim.probe", &mut problems);
+        params.validate("sim.render", &mut problems);
+        check(problems)?;
+        let pixels = probe.width_px * probe.height_px;
+        let axial_px_mm = probe.axial_pixel_mm();
+        let tgc = (0..probe.height_px)
+            .map(|row| {
+                let depth_cm = probe.row_depth_m(row) / MM / 10.0;
+                10f64.powf((params.gain_db + params.tgc_db_per_cm * depth_cm) / 20.0) as f32
+            })
+            .collect();
+        let a = &params.acoustics;
+        let by_index = [
+            acoustics(0.0, 0.0),
+            a.skin,
+            a.fat,
+            a.fascia,
+            a.muscle,
+            a.vessel_wall,
+            a.blood,
+            a.bone_cortex,
+            a.bone,
+        ];
+        let step_cm = axial_px_mm / 10.0;
+        let transmission = by_index.map(|t| {
+            let db = 2.0 * t.attenuation_db_cm_mhz as f64 * params.frequency_mhz * step_cm;
+            10f64.powf(-db / 20.0) as f32
+        });
+        Ok(RenderScratch {
+            probe: *probe,
+            params: params.clone(),
+            field: std::array::from_fn(|_| vec![0.0; pixels]),
+            tmp: vec![0.0; pixels],
+            axial_kernel: psf_kernel(params.axial_resolution_mm / axial_px_mm),
+            lateral_kernel: psf_kernel(params.lateral_resolution_mm / probe.lateral_pixel_mm()),
+            smoothing_kernel: smoothing_kernel(params.speckle_reduction_px),
+            tgc,
+            echo: by_index.map(|t| t.echogenicity),
+            transmission,
+            crossings: [Crossing::default(); VESSEL_COUNT],
+            sums: [(0, 0.0, 0.0); VESSEL_COUNT],
+        })
+    }
+
+    /// The probe this scratch renders for.
+    pub fn probe(&self) -> &ProbeParams {
+        &self.probe
+    }
+
+    /// The imaging parameters.
+    pub fn params(&self) -> &RenderParams {
+        &self.params
+    }
+}
+
+/// Finds where each vessel's centre curve crosses the image plane (Newton on the signed
+/// distance to the plane along `y`), and the pixel box its lumen and wall can cover.
+fn find_crossings(
+    phantom: &Phantom,
+    pose: &Isometry3<f64>,
+    probe: &ProbeParams,
+    out: &mut [Crossing; VESSEL_COUNT],
+) -> usize {
+    let origin = Point3::from(pose.translation.vector);
+    let plane_normal = pose.rotation * Vector3::y();
+    let inverse = pose.inverse();
+    let skin = phantom.skin();
+    let mut count = 0;
+    for v in phantom.vessels() {
+        let (y_lo, y_hi) = v.y_range_m();
+        let mut y = origin.y.clamp(y_lo, y_hi);
+        let mut found = None;
+        for _ in 0..8 {
+            let Some(c) = v.centre_m(skin, y) else { break };
+            let t = v.tangent(skin, y);
+            let g = (c - origin).dot(&plane_normal);
+            let slope = t.dot(&plane_normal) / t.y;
+            if g.abs() < 1e-7 {
+                found = Some((c, t.into_inner()));
+                break;
+            }
+            if slope.abs() < 1e-3 {
+                break;
+            }
+            let next = (y - g / slope).clamp(y_lo, y_hi);
+            if next == y {
+                break;
+            }
+            y = next;
+        }
+        let Some((centre, tangent)) = found else {
+            continue;
+        };
+        let local = inverse * centre;
+        let cos = tangent.dot(&plane_normal).abs().max(0.3);
+        let reach = (v.radius_m + v.wall_m) / cos;
+        let (c0, r0) = probe.mm_to_px((local.x - reach) / MM, (local.z - reach) / MM);
+        let (c1, r1) = probe.mm_to_px((local.x + reach) / MM, (local.z + reach) / MM);
+        let w = probe.width_px as f64;
+        let h = probe.height_px as f64;
+        if c1 < 0.0 || r1 < 0.0 || c0 >= w || r0 >= h {
+            continue;
+        }
+        out[count] = Crossing {
+            id: v.id,
+            radius_m: v.radius_m,
+            wall_m: v.wall_m,
+            centre,
+            tangent,
+            image_x_m: local.x,
+            image_z_m: local.z,
+            cols: (c0.max(0.0) as usize, (c1.min(w - 1.0)) as usize),
+            rows: (r0.max(0.0) as usize, (r1.min(h - 1.0)) as usize),
+        };
+        count += 1;
+    }
+    count
+}
+
+/// Renders the B-mode image under `probe_pose` (probe -> phantom, m) into `out` (row-major,
+/// `height x width`), and fills `truth`. Allocation-free; the buffers must match the scratch's
+/// probe (else [`SimError::BufferSize`]).
+pub fn render(
+    phantom: &Phantom,
+    probe_pose: &Isometry3<f64>,
+    out: &mut [u8],
+    truth: &mut FrameTruth,
+    scratch: &mut RenderScratch,
+) -> Result<(), SimError> {
+    let probe = scratch.probe;
+    let (w, h) = (probe.width_px, probe.height_px);
+    let expect = |name: &'static str, got: usize, expected: usize| {
+        if got == expected {
+            Ok(())
+        } else {
+            Err(SimError::BufferSize {
+                name,
+                got,
+                expected,
+            })
+        }
+    };
+    expect("out", out.len(), w * h)?;
+    expect("truth.masks", truth.masks.len(), MAX_VESSELS * w * h)?;
+    expect("truth.contact", truth.contact.len(), w)?;
+    truth.width = w;
+    truth.height = h;
+
+    contact_profile(phantom, &probe, probe_pose, &mut truth.contact);
+    let crossing_count = find_crossings(phantom, probe_pose, &probe, &mut scratch.crossings);
+    truth.masks[..crossing_count * w * h].fill(0);
+    scratch.sums = [(0, 0.0, 0.0); VESSEL_COUNT];
+
+    fill_field(phantom, probe_pose, truth, scratch, crossing_count);
+    for component in &mut scratch.field {
+        separable_blur(
+            component,
+            &mut scratch.tmp,
+            (w, h),
+            &scratch.axial_kernel,
+            &scratch.lateral_kernel,
+        );
+    }
+    compress(probe_pose, scratch);
+    if !scratch.smoothing_kernel.is_empty() {
+        let kernel = &scratch.smoothing_kernel;
+        separable_blur(&mut scratch.field[0], &mut scratch.tmp, (w, h), kernel, kernel);
+    }
+    for col in 0..w {
+        for row in 0..h {
+            out[row * w + col] = scratch.field[0][col * h + row].clamp(0.0, 255.0) as u8;
+        }
+    }
+
+    // Truth: keep the crossings whose lumen has pixels, compacting slots in id order.
+    let pixel_area_mm2 = probe.lateral_pixel_mm() * probe.axial_pixel_mm();
+    let mut count = 0;
+    for slot in 0..crossing_count {
+        let (n, sum_col, sum_row) = scratch.sums[slot];
+        if n == 0 {
+            continue;
+        }
+        let c = &scratch.crossings[slot];
+        let col = sum_col / n as f64 + 0.5;
+        let row = sum_row / n as f64 + 0.5;
+        let (x_mm, z_mm) = probe.px_to_mm(col, row);
+        truth.vessels[count] = VesselTruth {
+            id: c.id,
+            centroid_px: [col, row],
+            centroid_mm: [x_mm, z_mm],
+            centre_mm: [c.image_x_m / MM, c.image_z_m / MM],
+            area_px: n,
+            area_mm2: n as f64 * pixel_area_mm2,
+        };
+        if count != slot {
+            truth
+                .masks
+                .copy_within(slot * w * h..(slot + 1) * w * h, count * w * h);
+        }
+        count += 1;
+    }
+    truth.count = count;
+    Ok(())
+}
+
+/// Step 2: tissue, echo, attenuation and scatterers for every pixel, into the complex field.
+fn fill_field(
+    phantom: &Phantom,
+    pose: &Isometry3<f64>,
+    truth: &mut FrameTruth,
+    scratch: &mut RenderScratch,
+    crossing_count: usize,
+) {
+    let probe = &scratch.probe;
+    let (w, h) = (probe.width_px, probe.height_px);
+    let beam = pose.rotation * Vector3::z();
+    let inv_spacing = 1.0 / (scratch.params.scatterer_spacing_mm * MM);
+    let inv_elev = 1.0 / (scratch.params.elevation_correlation_mm * MM);
+    let seed = phantom.speckle_seed();
+    let skin = phantom.skin();
+    let bone_top = phantom.bone().map(|b| b.depth_m - b.radius_m - MM);
+    let crossings = &scratch.crossings[..crossing_count];
+
+    for col in 0..w {
+        let contact = truth.contact[col];
+        if contact <= 0.0 {
+            for component in &mut scratch.field {
+                component[col * h..(col + 1) * h].fill(0.0);
+            }
+            continue;
+        }
+        let origin = pose * Point3::new(probe.line_x_m(col, w), 0.0, 0.0);
+        let depth_at = |row: usize| {
+            let p = origin + beam * probe.row_depth_m(row);
+            // NaN beyond the segment ends: it compares false everywhere below, i.e. air.
+            skin.height_m(p.x, p.y).map_or(f64::NAN, |s| s - p.z)
+        };
+        let mut transmission = contact;
+        // Skin depth at the knots of this line, interpolated linearly in between.
+        let mut knot_rows = (0usize, KNOT_ROWS.min(h - 1));
+        let mut knot_depth = (depth_at(knot_rows.0), depth_at(knot_rows.1));
+        let mut layers = phantom.layers(origin.x, origin.y);
+        for row in 0..h {
+            let p = origin + beam * probe.row_depth_m(row);
+            if row > knot_rows.1 {
+                let next = (row + KNOT_ROWS - 1).min(h - 1);
+                knot_depth = (knot_depth.1, depth_at(next));
+                knot_rows = (knot_rows.1, next);
+                layers = phantom.layers(p.x, p.y);
+            }
+            let t = (row - knot_rows.0) as f64 / (knot_rows.1 - knot_rows.0).max(1) as f64;
+            let depth = knot_depth.0 + (knot_depth.1 - knot_depth.0) * t;
+            let mut tissue = if depth >= 0.0 {
+                layers.tissue_at_depth(depth)
+            } else {
+                Tissue::Air
+            };
+            let mut wall_gain = 1.0f32;
+            if tissue != Tissue::Air {
+                if bone_top.is_some_and(|top| depth > top)
+                    && let Some(b) = phantom.bone_at(&p)
+                {
+                    tissue = b;
+                }
+                for (slot, c) in crossings.iter().enumerate() {
+                    if col < c.cols.0 || col > c.cols.1 || row < c.rows.0 || row > c.rows.1 {
+                        continue;
+                    }
+                    let q = p - c.centre;
+                    let along = q.dot(&c.tangent);
+                    let r2 = q.norm_squared() - along * along;
+                    if r2 < c.radius_m * c.radius_m {
+                        tissue = Tissue::Lumen(c.id);
+                        truth.masks[slot * w * h + row * w + col] = 1;
+                        let s = &mut scratch.sums[slot];
+                        *s = (s.0 + 1, s.1 + col as f64, s.2 + row as f64);
+                        break;
+                    }
+                    let outer = c.radius_m + c.wall_m;
+                    if r2 < outer * outer {
+                        tissue = Tissue::VesselWall(c.id);
+                        // Walls reflect specularly: brightest where the beam hits them square
+                        // (top and bottom of the lumen), faint on the sides.
+                        let axial = (q.dot(&beam)).abs() / r2.sqrt().max(1e-9);
+                        wall_gain = 0.3 + 0.7 * axial as f32;
+                    }
+                }
+            }
+            let index = tissue_index(tissue);
+            let echo = scratch.echo[index] * wall_gain * phantom.texture(tissue, &p);
+            let amplitude = echo * transmission * scratch.tgc[row];
+            let looks = speckle_lattice(
+                seed,
+                [p.x * inv_spacing, p.y * inv_elev, p.z * inv_spacing],
+            );
+            for (component, look) in scratch.field.iter_mut().zip(looks) {
+                component[col * h + row] = look * amplitude;
+            }
+            transmission *= scratch.transmission[index];
+        }
+    }
+}
+
+/// Separable convolution of one column-major `(width, height)` component in place: `axial`
+/// along each (contiguous) column, then `lateral` across columns. Borders replicate the edge
+/// sample, so the image does not darken toward its edges.
+fn separable_blur(
+    data: &mut [f32],
+    tmp: &mut [f32],
+    (w, h): (usize, usize),
+    axial: &[f32],
+    lateral: &[f32],
+) {
+    let half = (axial.len() / 2) as isize;
+    for col in 0..w {
+        let src = &data[col * h..(col + 1) * h];
+        let dst = &mut tmp[col * h..(col + 1) * h];
+        for (row, d) in dst.iter_mut().enumerate() {
+            let mut acc = 0.0f32;
+            for (k, weight) in axial.iter().enumerate() {
+                let r = (row as isize + k as isize - half).clamp(0, h as isize - 1) as usize;
+                acc += weight * src[r];
+            }
+            *d = acc;
+        }
+    }
+    let half = (lateral.len() / 2) as isize;
+    for col in 0..w {
+        let dst = &mut data[col * h..(col + 1) * h];
+        dst.fill(0.0);
+        for (k, weight) in lateral.iter().enumerate() {
+            let c = (col as isize + k as isize - half).clamp(0, w as isize - 1) as usize;
+            for (d, s) in dst.iter_mut().zip(&tmp[c * h..(c + 1) * h]) {
+                *d += weight * s;
+            }
+        }
+    }
+}
+
+/// Step 3b: envelope power averaged over the looks plus receiver noise, log-compressed to grey
+/// levels (unclamped f32) into `field[0]`. The noise is a hash of the pixel and of the pose, so
+/// a frame is a pure function of (phantom, pose, parameters).
+fn compress(pose: &Isometry3<f64>, scratch: &mut RenderScratch) {
+    let (w, h) = (scratch.probe.width_px, scratch.probe.height_px);
+    let t = pose.translation.vector;
+    let q = pose.rotation.coords;
+    let nonce = [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+        .iter()
+        .fold(0x5EED_u64, |acc, v| hash3(acc, v.to_bits() as i64, 0, 0));
+    let noise = scratch.params.noise_floor as f32;
+    let range = scratch.params.dynamic_range_db as f32;
+    let scale = 255.0 / range;
+    // 10 log10(power) = (10 / ln 10) ln(power).
+    let db_per_ln = 10.0 / std::f32::consts::LN_10;
+    let [re_a, im_a, re_b, im_b] = &mut scratch.field;
+    for col in 0..w {
+        for row in 0..h {
+            let i = col * h + row;
+            let bits = hash3(nonce, col as i64, row as i64, 0);
+            let n = |k: u32| noise * (((bits >> (16 * k)) as u16) as f32 * (2.0 / 65_536.0) - 1.0);
+            let power = 0.5
+                * ((re_a[i] + n(0)).powi(2)
+                    + (im_a[i] + n(1)).powi(2)
+                    + (re_b[i] + n(2)).powi(2)
+                    + (im_b[i] + n(3)).powi(2));
+            // Power 1 (the field at echogenicity 1, no attenuation, no gain) maps to the top of
+            // the displayed range minus 6 dB, leaving headroom for bright reflectors.
+            let db = db_per_ln * power.max(1e-30).ln() + range - 6.0;
+            re_a[i] = db * scale;
+        }
+    }
+}
