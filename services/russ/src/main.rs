@@ -1,3 +1,143 @@
-fn main() {
-    println!("russ: under construction");
+//! `russ`: the command-line front of gaze-russ.
+
+use clap::{Parser, Subcommand};
+use russ_config::SystemConfig;
+use russ_core::latency::{LatencySnapshot, format_table, name_str};
+use russ_ipc::{Domain, Ipc, channels};
+use russ_service::config_path_from;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(
+    name = "russ",
+    version,
+    about = "Gaze-guided robotic ultrasound: run, supervise and inspect the system"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Validate a config file: exit 0, or print every problem and exit 1.
+    Check {
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Start the configured services and supervise them until SIGINT/SIGTERM.
+    Up {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Comma-separated service names to start (default: every enabled service).
+        #[arg(long, value_delimiter = ',')]
+        only: Option<Vec<String>>,
+    },
+    /// Each service's pid, state, restart count and heartbeat age.
+    Status {
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// The live latency table of every running stage.
+    Latency {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// How long to listen for the services' tables, ms.
+        #[arg(long, default_value_t = 1500)]
+        listen_ms: u64,
+    },
+}
+
+fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), String> {
+    let path = match config {
+        Some(p) => p,
+        None => config_path_from(&[]).map_err(|e| e.to_string())?,
+    };
+    let cfg = SystemConfig::load(&path).map_err(|e| e.to_string())?;
+    let domain = match std::env::var("RUSS_DOMAIN") {
+        Ok(d) => Domain::new(&d),
+        Err(_) => Domain::new(&cfg.system.domain),
+    }
+    .map_err(|e| e.to_string())?;
+    Ok((cfg, path, domain))
+}
+
+fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Cmd::Check { config } => {
+            let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
+            println!("{}: ok ({} services)", config.display(), cfg.services.len());
+            Ok(())
+        }
+        Cmd::Up { config, only } => {
+            let (cfg, config_path, domain) = load(config)?;
+            let config_path = std::fs::canonicalize(&config_path).unwrap_or(config_path);
+            let opts = russ::supervisor::UpOptions {
+                config_path,
+                only,
+                domain,
+            };
+            russ::supervisor::Supervisor::new(cfg, opts)
+                .and_then(|s| s.run())
+                .map_err(|e| e.to_string())
+        }
+        Cmd::Status { config } => {
+            let (cfg, _, domain) = load(config)?;
+            let path = russ::status::status_path(&cfg.system.run_dir, domain.name());
+            let status = russ::status::read_status(&path).map_err(|e| {
+                format!(
+                    "{}: {e} (is `russ up` running for domain {}?)",
+                    path.display(),
+                    domain.name()
+                )
+            })?;
+            // SAFETY: signal 0 only checks that the pid exists.
+            let alive = unsafe { libc::kill(status.supervisor_pid as libc::pid_t, 0) } == 0;
+            print!("{}", russ::status::format_status(&status, alive));
+            Ok(())
+        }
+        Cmd::Latency { config, listen_ms } => {
+            let (_, _, domain) = load(config)?;
+            let ipc = Ipc::open(&format!("russ-latency-{}", std::process::id()), &domain)
+                .map_err(|e| e.to_string())?;
+            let sub = ipc
+                .value_subscriber::<channels::Latency>()
+                .map_err(|e| e.to_string())?;
+            let mut newest: Vec<LatencySnapshot> = Vec::new();
+            let deadline = Instant::now() + Duration::from_millis(listen_ms);
+            while Instant::now() < deadline {
+                while let Some(snap) = sub.receive().map_err(|e| e.to_string())? {
+                    match newest
+                        .iter_mut()
+                        .find(|s| s.pid == snap.pid && s.process == snap.process)
+                    {
+                        Some(slot) => *slot = snap,
+                        None => newest.push(snap),
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if newest.is_empty() {
+                return Err(format!(
+                    "no latency tables received in {listen_ms} ms (domain {})",
+                    domain.name()
+                ));
+            }
+            newest.sort_by(|a, b| name_str(&a.process).cmp(name_str(&b.process)));
+            print!("{}", format_table(&newest));
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("russ: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

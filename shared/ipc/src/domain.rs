@@ -79,6 +79,17 @@ impl Domain {
         found.sort();
         found
     }
+
+    /// Deletes every file of this domain and returns their paths. Only for when no process of
+    /// the domain runs any more (after `russ up` stopped its children, or after a test): the
+    /// per-domain management segment and the files of SIGKILLed nodes would otherwise stay.
+    pub fn remove_leftover_files(&self) -> Vec<std::path::PathBuf> {
+        let files = self.leftover_files();
+        for path in &files {
+            let _ = std::fs::remove_file(path);
+        }
+        files
+    }
 }
 
 /// Removes the resources of every dead node of `domain` (processes killed without cleaning

@@ -1,0 +1,4 @@
+//! The library behind the `russ` command: the supervisor and its status file.
+
+pub mod status;
+pub mod supervisor;

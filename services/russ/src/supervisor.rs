@@ -1,0 +1,425 @@
+//! `russ up`: start the configured services as processes and keep them alive.
+//!
+//! Each service runs in its own process group, so a terminal's Ctrl-C reaches only the
+//! supervisor, which then stops the children in order (SIGTERM, then SIGKILL after the grace
+//! period). Children also get SIGTERM from the kernel if the supervisor dies
+//! (`PR_SET_PDEATHSIG`), so no service outlives it. A child is restarted according to its
+//! policy with exponential backoff, killed and restarted when its heartbeats stop, and given up
+//! on after `max_restarts` restarts inside `restart_window_s`.
+
+use crate::status::{ServiceStatus, SystemStatus, write_status};
+use russ_config::{RestartPolicy, ServiceSpec, SystemConfig};
+use russ_core::latency::name_str;
+use russ_ipc::{Domain, Ipc, ValueSubscriber, channels, remove_domain_files};
+use std::collections::VecDeque;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+const POLL: Duration = Duration::from_millis(20);
+const STATUS_PERIOD: Duration = Duration::from_millis(200);
+
+#[derive(Debug, Error)]
+pub enum SupervisorError {
+    #[error("--only names {0:?}, which the config does not define (defined: {1:?})")]
+    UnknownService(String, Vec<String>),
+    #[error("no service to start (all disabled or filtered out)")]
+    NothingToStart,
+    #[error("{0}")]
+    Ipc(String),
+    #[error("cannot install signal handlers: {0}")]
+    Signals(std::io::Error),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum State {
+    Running,
+    Backoff,
+    Exited,
+    Failed,
+    GaveUp,
+}
+
+impl State {
+    fn name(self) -> &'static str {
+        match self {
+            State::Running => "running",
+            State::Backoff => "backoff",
+            State::Exited => "exited",
+            State::Failed => "failed",
+            State::GaveUp => "gave-up",
+        }
+    }
+}
+
+struct Supervised {
+    name: String,
+    spec: ServiceSpec,
+    program: PathBuf,
+    args: Vec<String>,
+    child: Option<Child>,
+    state: State,
+    started: Instant,
+    last_beat: Option<Instant>,
+    restart_times: VecDeque<Instant>,
+    restarts: u32,
+    next_start: Instant,
+    last_exit: Option<String>,
+    /// Restart delays, copied from the supervisor section.
+    backoff_initial_ms: u64,
+    backoff_max_ms: u64,
+}
+
+/// Options of `russ up`.
+pub struct UpOptions {
+    pub config_path: PathBuf,
+    pub only: Option<Vec<String>>,
+    pub domain: Domain,
+}
+
+/// Where the binary of service `name` lives: beside the running `russ`.
+fn default_program(name: &str) -> PathBuf {
+    let dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_default();
+    dir.join(format!("russ-{name}"))
+}
+
+fn describe(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exit status {code}"),
+        (None, Some(sig)) => format!("killed by signal {sig}"),
+        _ => "ended".to_string(),
+    }
+}
+
+fn send_signal(child: &Child, signal: i32) {
+    // SAFETY: kill(2) with a pid we spawned and have not reaped yet, so it cannot name another process.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, signal);
+    }
+}
+
+pub struct Supervisor {
+    config: SystemConfig,
+    opts: UpOptions,
+    services: Vec<Supervised>,
+    shutdown: Arc<AtomicBool>,
+    status_path: PathBuf,
+}
+
+impl Supervisor {
+    pub fn new(config: SystemConfig, opts: UpOptions) -> Result<Self, SupervisorError> {
+        let defined: Vec<String> = config.services.keys().cloned().collect();
+        if let Some(only) = &opts.only {
+            for name in only {
+                if !config.services.contains_key(name) {
+                    return Err(SupervisorError::UnknownService(name.clone(), defined));
+                }
+            }
+        }
+        let now = Instant::now();
+        let services: Vec<Supervised> = config
+            .services
+            .iter()
+            .filter(|(name, spec)| match &opts.only {
+                Some(only) => only.contains(name),
+                None => spec.enabled,
+            })
+            .map(|(name, spec)| {
+                let (program, args) = match spec.command.split_first() {
+                    Some((p, rest)) => (PathBuf::from(p), rest.to_vec()),
+                    None => (default_program(name), Vec::new()),
+                };
+                Supervised {
+                    name: name.clone(),
+                    spec: spec.clone(),
+                    program,
+                    args,
+                    child: None,
+                    state: State::Backoff,
+                    started: now,
+                    last_beat: None,
+                    restart_times: VecDeque::new(),
+                    restarts: 0,
+                    next_start: now,
+                    last_exit: None,
+                    backoff_initial_ms: config.supervisor.backoff_initial_ms,
+                    backoff_max_ms: config.supervisor.backoff_max_ms,
+                }
+            })
+            .collect();
+        if services.is_empty() {
+            return Err(SupervisorError::NothingToStart);
+        }
+        let shutdown = Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+            signal_hook::flag::register(signal, Arc::clone(&shutdown))
+                .map_err(SupervisorError::Signals)?;
+        }
+        let status_path = crate::status::status_path(&config.system.run_dir, opts.domain.name());
+        Ok(Supervisor {
+            config,
+            opts,
+            services,
+            shutdown,
+            status_path,
+        })
+    }
+
+    /// Runs until SIGINT/SIGTERM, then stops every child and cleans the domain's shared memory.
+    pub fn run(mut self) -> Result<(), SupervisorError> {
+        // Resources left by a previous run that was killed would otherwise make services open
+        // stale state; removing dead nodes' resources is safe while live nodes use theirs.
+        let cleaned = remove_domain_files(&self.opts.domain);
+        if cleaned > 0 {
+            eprintln!("russ up: removed the resources of {cleaned} dead iceoryx2 node(s)");
+        }
+        let ipc = Ipc::open(
+            &format!("russ-supervisor-{}", std::process::id()),
+            &self.opts.domain,
+        )
+        .map_err(|e| SupervisorError::Ipc(e.to_string()))?;
+        let heartbeats = ipc
+            .value_subscriber::<channels::Heartbeats>()
+            .map_err(|e| SupervisorError::Ipc(e.to_string()))?;
+        let mut last_status = Instant::now() - STATUS_PERIOD;
+        while !self.shutdown.load(Ordering::Relaxed) {
+            self.poll_heartbeats(&heartbeats);
+            self.reap_and_watch();
+            self.start_due();
+            if last_status.elapsed() >= STATUS_PERIOD {
+                self.write_status(true);
+                last_status = Instant::now();
+            }
+            std::thread::sleep(POLL);
+        }
+        self.stop_all();
+        drop(heartbeats);
+        drop(ipc);
+        // Children killed with SIGKILL leave their resources; clean them, then make sure.
+        remove_domain_files(&self.opts.domain);
+        let left = self.opts.domain.remove_leftover_files();
+        if !left.is_empty() {
+            eprintln!(
+                "russ up: removed {} leftover iceoryx2 file(s) of domain {}",
+                left.len(),
+                self.opts.domain.name()
+            );
+        }
+        self.write_status(false);
+        Ok(())
+    }
+
+    fn poll_heartbeats(&mut self, heartbeats: &ValueSubscriber<channels::Heartbeats>) {
+        let now = Instant::now();
+        while let Ok(Some(beat)) = heartbeats.receive() {
+            let name = name_str(&beat.service);
+            if let Some(s) = self.services.iter_mut().find(|s| s.name == name)
+                && s.child.as_ref().is_some_and(|c| c.id() == beat.pid)
+            {
+                s.last_beat = Some(now);
+            }
+        }
+    }
+
+    fn reap_and_watch(&mut self) {
+        let timeout = Duration::from_millis(self.config.supervisor.heartbeat_timeout_ms);
+        let grace = Duration::from_millis(self.config.supervisor.startup_grace_ms);
+        for s in &mut self.services {
+            let Some(child) = s.child.as_mut() else {
+                continue;
+            };
+            match child.try_wait() {
+                Ok(Some(status)) => {
+                    s.child = None;
+                    s.after_exit(describe(status), !status.success());
+                }
+                Ok(None) => {
+                    let silent_for = match s.last_beat {
+                        Some(t) => t.elapsed(),
+                        None => s.started.elapsed().saturating_sub(grace),
+                    };
+                    let overdue = match s.last_beat {
+                        Some(_) => silent_for > timeout,
+                        None => s.started.elapsed() > grace,
+                    };
+                    if overdue {
+                        send_signal(child, libc::SIGKILL);
+                        let _ = child.wait();
+                        s.child = None;
+                        let why = format!(
+                            "killed: no heartbeat for {} ms",
+                            silent_for.max(timeout).as_millis()
+                        );
+                        eprintln!("russ up: {}: {why}", s.name);
+                        s.after_exit(why, true);
+                    }
+                }
+                Err(e) => eprintln!("russ up: {}: cannot query child: {e}", s.name),
+            }
+        }
+    }
+
+    fn start_due(&mut self) {
+        let now = Instant::now();
+        for s in &mut self.services {
+            if s.state == State::Backoff && now >= s.next_start {
+                s.spawn(&self.opts);
+            }
+        }
+    }
+
+    fn stop_all(&mut self) {
+        for s in &self.services {
+            if let Some(child) = &s.child {
+                send_signal(child, libc::SIGTERM);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_millis(self.config.supervisor.stop_grace_ms);
+        loop {
+            let mut alive = 0;
+            for s in &mut self.services {
+                if let Some(child) = s.child.as_mut() {
+                    match child.try_wait() {
+                        Ok(Some(status)) => {
+                            s.last_exit = Some(describe(status));
+                            s.child = None;
+                            s.state = State::Exited;
+                        }
+                        _ => alive += 1,
+                    }
+                }
+            }
+            if alive == 0 {
+                break;
+            }
+            if Instant::now() >= deadline {
+                for s in &mut self.services {
+                    if let Some(mut child) = s.child.take() {
+                        eprintln!(
+                            "russ up: {}: did not stop within the grace period; SIGKILL",
+                            s.name
+                        );
+                        send_signal(&child, libc::SIGKILL);
+                        let _ = child.wait();
+                        s.last_exit = Some("killed after stop grace period".into());
+                        s.state = State::Exited;
+                    }
+                }
+                break;
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    fn write_status(&self, running: bool) {
+        let status = SystemStatus {
+            supervisor_pid: std::process::id(),
+            domain: self.opts.domain.name().to_string(),
+            config: self.opts.config_path.display().to_string(),
+            running,
+            services: self
+                .services
+                .iter()
+                .map(|s| ServiceStatus {
+                    name: s.name.clone(),
+                    pid: s.child.as_ref().map(Child::id),
+                    state: s.state.name().to_string(),
+                    restarts: s.restarts,
+                    heartbeat_age_ms: s.last_beat.map(|t| t.elapsed().as_millis() as u64),
+                    last_exit: s.last_exit.clone(),
+                })
+                .collect(),
+        };
+        if let Err(e) = write_status(&self.status_path, &status) {
+            eprintln!("russ up: cannot write {}: {e}", self.status_path.display());
+        }
+    }
+}
+
+impl Supervised {
+    fn spawn(&mut self, opts: &UpOptions) {
+        let mut cmd = Command::new(&self.program);
+        cmd.args(&self.args)
+            .env("RUSS_CONFIG", &opts.config_path)
+            .env("RUSS_DOMAIN", opts.domain.name())
+            .env("RUSS_SERVICE", &self.name)
+            .process_group(0);
+        // SAFETY: only async-signal-safe calls between fork and exec.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        self.started = Instant::now();
+        self.last_beat = None;
+        match cmd.spawn() {
+            Ok(child) => {
+                eprintln!("russ up: {} started (pid {})", self.name, child.id());
+                self.child = Some(child);
+                self.state = State::Running;
+            }
+            Err(e) => {
+                let why = format!("cannot start {}: {e}", self.program.display());
+                eprintln!("russ up: {}: {why}", self.name);
+                // A missing binary will not appear by retrying quickly; back off like a crash.
+                self.state = State::Failed;
+                self.last_exit = Some(why.clone());
+                self.schedule_restart(why);
+            }
+        }
+    }
+
+    /// Decides what happens after the child ended (`failed`: non-zero exit, signal or hang).
+    fn after_exit(&mut self, why: String, failed: bool) {
+        eprintln!("russ up: {}: {why}", self.name);
+        self.last_exit = Some(why.clone());
+        let restart = match self.spec.restart {
+            RestartPolicy::Never => false,
+            RestartPolicy::OnFailure => failed,
+            RestartPolicy::Always => true,
+        };
+        if !restart {
+            self.state = if failed { State::Failed } else { State::Exited };
+            return;
+        }
+        self.schedule_restart(why);
+    }
+
+    fn schedule_restart(&mut self, why: String) {
+        let spec = &self.spec;
+        let now = Instant::now();
+        let window = Duration::from_secs(spec.restart_window_s);
+        while self
+            .restart_times
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > window)
+        {
+            self.restart_times.pop_front();
+        }
+        if self.restart_times.len() >= spec.max_restarts as usize {
+            eprintln!(
+                "russ up: {}: giving up after {} restarts in {} s (last: {why})",
+                self.name, spec.max_restarts, spec.restart_window_s
+            );
+            self.state = State::GaveUp;
+            return;
+        }
+        let doublings = self.restart_times.len().min(20) as u32;
+        let delay_ms = self
+            .backoff_initial_ms
+            .saturating_mul(1u64 << doublings)
+            .min(self.backoff_max_ms);
+        self.restart_times.push_back(now);
+        self.restarts += 1;
+        self.state = State::Backoff;
+        self.next_start = now + Duration::from_millis(delay_ms);
+    }
+}

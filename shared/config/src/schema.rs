@@ -1,0 +1,259 @@
+//! The sections of the system config.
+
+use russ_core::validate::{Problems, Validate, key};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+
+/// A whole system: `config/sim.toml` is the simulated default.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SystemConfig {
+    pub system: SystemSection,
+    pub supervisor: SupervisorSection,
+    /// The services `russ up` starts, by name.
+    pub services: BTreeMap<String, ServiceSpec>,
+    pub sizes: Sizes,
+}
+
+/// Names of the services the system is made of; each is the binary `russ-<name>`.
+pub const KNOWN_SERVICES: [&str; 7] = [
+    "grabber",
+    "gaze",
+    "history",
+    "estimator",
+    "segmenter",
+    "controller",
+    "robot-sim",
+];
+
+impl Validate for SystemConfig {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        self.system.validate(&key(at, "system"), p);
+        self.supervisor.validate(&key(at, "supervisor"), p);
+        self.sizes.validate(&key(at, "sizes"), p);
+        for (name, spec) in &self.services {
+            let at_service = key(&key(at, "services"), name);
+            if !KNOWN_SERVICES.contains(&name.as_str()) && spec.command.is_empty() {
+                p.push(
+                    at_service.clone(),
+                    format!("{name:?}"),
+                    format!("one of {KNOWN_SERVICES:?}, or any name with a `command`"),
+                );
+            }
+            spec.validate(&at_service, p);
+        }
+    }
+}
+
+/// System-wide settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SystemSection {
+    /// iceoryx2 domain: isolates this system's shared memory from other systems on the host.
+    pub domain: String,
+    /// Frame-to-command latency budget, ms (DESIGN.md section 4).
+    pub budget_ms: f64,
+    /// Directory for the supervisor's status file (per domain).
+    pub run_dir: String,
+}
+
+impl Default for SystemSection {
+    fn default() -> Self {
+        SystemSection {
+            domain: "default".into(),
+            budget_ms: 36.0,
+            run_dir: "/tmp/gaze-russ".into(),
+        }
+    }
+}
+
+impl Validate for SystemSection {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        let ok = !self.domain.is_empty()
+            && self.domain.len() <= 32
+            && self
+                .domain
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if !ok {
+            p.push(
+                key(at, "domain"),
+                format!("{:?}", self.domain),
+                "1-32 characters of A-Z, a-z, 0-9, '_', '-'",
+            );
+        }
+        p.range(key(at, "budget_ms"), self.budget_ms, 1.0, 1000.0);
+        if self.run_dir.is_empty() {
+            p.push(key(at, "run_dir"), "\"\"", "a directory path");
+        }
+    }
+}
+
+/// How `russ up` watches its children.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SupervisorSection {
+    /// A service whose last heartbeat is older than this is killed and restarted, ms.
+    pub heartbeat_timeout_ms: u64,
+    /// Time a service has after start before its first heartbeat is due, ms.
+    pub startup_grace_ms: u64,
+    /// Time between SIGTERM and SIGKILL when stopping a service, ms.
+    pub stop_grace_ms: u64,
+    /// First restart delay; doubles with each restart inside the window, ms.
+    pub backoff_initial_ms: u64,
+    /// Longest restart delay, ms.
+    pub backoff_max_ms: u64,
+}
+
+impl Default for SupervisorSection {
+    fn default() -> Self {
+        SupervisorSection {
+            heartbeat_timeout_ms: 2000,
+            startup_grace_ms: 10_000,
+            stop_grace_ms: 3000,
+            backoff_initial_ms: 250,
+            backoff_max_ms: 8000,
+        }
+    }
+}
+
+impl Validate for SupervisorSection {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(
+            key(at, "heartbeat_timeout_ms"),
+            self.heartbeat_timeout_ms,
+            100,
+            600_000,
+        );
+        p.range(
+            key(at, "startup_grace_ms"),
+            self.startup_grace_ms,
+            100,
+            600_000,
+        );
+        p.range(key(at, "stop_grace_ms"), self.stop_grace_ms, 10, 60_000);
+        p.range(
+            key(at, "backoff_initial_ms"),
+            self.backoff_initial_ms,
+            1,
+            60_000,
+        );
+        p.range(
+            key(at, "backoff_max_ms"),
+            self.backoff_max_ms,
+            self.backoff_initial_ms,
+            600_000,
+        );
+    }
+}
+
+/// When a stopped service is started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    Never,
+    OnFailure,
+    Always,
+}
+
+/// One supervised process.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceSpec {
+    pub enabled: bool,
+    pub restart: RestartPolicy,
+    /// Restarts allowed inside `restart_window_s` before the supervisor gives up.
+    pub max_restarts: u32,
+    pub restart_window_s: u64,
+    /// CPU core to pin the service's main (or real-time) thread to.
+    pub cpu: Option<usize>,
+    /// Program and arguments; empty means the binary `russ-<name>` beside `russ`.
+    pub command: Vec<String>,
+}
+
+impl Default for ServiceSpec {
+    fn default() -> Self {
+        ServiceSpec {
+            enabled: true,
+            restart: RestartPolicy::OnFailure,
+            max_restarts: 5,
+            restart_window_s: 60,
+            cpu: None,
+            command: Vec::new(),
+        }
+    }
+}
+
+impl Validate for ServiceSpec {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(key(at, "max_restarts"), self.max_restarts, 0, 1000);
+        p.range(
+            key(at, "restart_window_s"),
+            self.restart_window_s,
+            1,
+            86_400,
+        );
+        let cores = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        if let Some(cpu) = self.cpu {
+            // A lab PC has more cores than a CI runner: accept any plausible core index and let
+            // the service warn if the core does not exist where it runs.
+            if cpu >= 1024 {
+                p.push(
+                    key(at, "cpu"),
+                    cpu,
+                    format!("a core index (this machine has {cores})"),
+                );
+            }
+        }
+    }
+}
+
+/// Image and tensor sizes shared by every service (a mismatch between two processes is refused
+/// when they open a channel).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Sizes {
+    /// B-mode frame size, pixels.
+    pub frame_width: u32,
+    pub frame_height: u32,
+    /// Segmenter input (and attention map) size, pixels (square).
+    pub segmenter_size: u32,
+    /// Estimator history frame size, pixels (square).
+    pub history_size: u32,
+    /// Frames in the history window (the paper's T).
+    pub history_frames: u32,
+}
+
+impl Default for Sizes {
+    fn default() -> Self {
+        Sizes {
+            frame_width: 256,
+            frame_height: 256,
+            segmenter_size: 128,
+            history_size: 64,
+            history_frames: 64,
+        }
+    }
+}
+
+impl Validate for Sizes {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(key(at, "frame_width"), self.frame_width, 32, 512);
+        p.range(key(at, "frame_height"), self.frame_height, 32, 1024);
+        for (name, v) in [
+            ("segmenter_size", self.segmenter_size),
+            ("history_size", self.history_size),
+        ] {
+            if !(16..=512).contains(&v) || v % 16 != 0 {
+                p.push(
+                    key(at, name),
+                    v,
+                    "a multiple of 16 in [16, 512] (the networks pool by 16)",
+                );
+            }
+        }
+        p.range(key(at, "history_frames"), self.history_frames, 8, 256);
+    }
+}

@@ -1,0 +1,42 @@
+//! Test helper: a service that behaves well or badly on request, for supervisor tests.
+//!
+//! `fake_service MODE AFTER_MS` runs as the service named by `$RUSS_SERVICE` with the config
+//! in `$RUSS_CONFIG`, sending heartbeats, and after `AFTER_MS`:
+//! - `healthy`: keeps going until SIGTERM, then exits 0;
+//! - `crash`: exits with status 3;
+//! - `hang`: stops sending heartbeats and sleeps (still answering SIGTERM);
+//! - `ignore-term`: keeps beating but never stops on SIGTERM (only SIGKILL ends it).
+
+use russ_service::Runtime;
+use std::time::{Duration, Instant};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let mode = args[1].clone();
+    let after = Duration::from_millis(args[2].parse().expect("AFTER_MS"));
+    let name = std::env::var("RUSS_SERVICE").expect("RUSS_SERVICE");
+    let mut rt = Runtime::start(&name).unwrap_or_else(|e| {
+        eprintln!("{name}: {e}");
+        std::process::exit(2)
+    });
+    let t0 = Instant::now();
+    loop {
+        let late = t0.elapsed() >= after;
+        match mode.as_str() {
+            "crash" if late => std::process::exit(3),
+            "hang" if late => {
+                if !rt.running() {
+                    return;
+                }
+            }
+            "ignore-term" => rt.tick(None),
+            _ => {
+                if !rt.running() {
+                    return;
+                }
+                rt.tick(None);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}

@@ -1,0 +1,188 @@
+//! `russ up` with helper services that crash, hang and ignore SIGTERM.
+
+use russ_ipc::Domain;
+use russ_tests::{Peer, bin, pid_alive, unique_domain};
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const WAIT: Duration = Duration::from_secs(30);
+
+struct System {
+    _dir: tempfile::TempDir,
+    config: std::path::PathBuf,
+    run_dir: std::path::PathBuf,
+    domain: String,
+}
+
+/// Writes a config with one fake service per `(name, mode, after_ms, extra)`.
+fn system(tag: &str, services: &[(&str, &str, u64, &str)]) -> System {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = unique_domain(tag);
+    let run_dir = dir.path().join("run");
+    let fake = bin("fake_service");
+    let mut text = format!(
+        "[system]\ndomain = \"{domain}\"\nrun_dir = \"{}\"\n\n[supervisor]\nheartbeat_timeout_ms = 600\nstartup_grace_ms = 3000\nstop_grace_ms = 1000\nbackoff_initial_ms = 50\nbackoff_max_ms = 200\n",
+        run_dir.display()
+    );
+    for (name, mode, after, extra) in services {
+        text += &format!(
+            "\n[services.{name}]\ncommand = [\"{}\", \"{mode}\", \"{after}\"]\n{extra}\n",
+            fake.display()
+        );
+    }
+    let config = dir.path().join("system.toml");
+    std::fs::write(&config, text).unwrap();
+    System {
+        _dir: dir,
+        config,
+        run_dir,
+        domain,
+    }
+}
+
+fn up(sys: &System) -> Peer {
+    let mut cmd = Command::new(bin("russ"));
+    cmd.args(["up", "--config"])
+        .arg(&sys.config)
+        .env_remove("RUSS_DOMAIN");
+    Peer::spawn(cmd)
+}
+
+fn status(sys: &System) -> Value {
+    let path = sys.run_dir.join(&sys.domain).join("status.json");
+    std::fs::read(&path)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or(Value::Null)
+}
+
+fn service<'a>(status: &'a Value, name: &str) -> Option<&'a Value> {
+    status["services"]
+        .as_array()?
+        .iter()
+        .find(|s| s["name"] == name)
+}
+
+/// Polls the status file until `pred` holds for service `name`.
+fn wait_for(sys: &System, name: &str, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let st = status(sys);
+        if let Some(s) = service(&st, name)
+            && pred(s)
+        {
+            return s.clone();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{name} never reached {what}; status: {st}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn russ_status(sys: &System) -> String {
+    let out = Command::new(bin("russ"))
+        .args(["status", "--config"])
+        .arg(&sys.config)
+        .env_remove("RUSS_DOMAIN")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "russ status failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn stop(mut russ: Peer, sys: &System) {
+    russ.signal(libc::SIGTERM);
+    let exit = russ.wait_exit(WAIT).expect("russ up stops on SIGTERM");
+    assert!(exit.success(), "russ up exit: {exit:?}");
+    let left = Domain::new(&sys.domain).unwrap().leftover_files();
+    assert!(left.is_empty(), "iceoryx2 files left behind: {left:?}");
+}
+
+#[test]
+fn a_crashing_service_is_restarted_then_given_up_on() {
+    let sys = system(
+        "crash",
+        &[(
+            "crasher",
+            "crash",
+            100,
+            "max_restarts = 2\nrestart_window_s = 60",
+        )],
+    );
+    let russ = up(&sys);
+    let s = wait_for(&sys, "crasher", "gave-up", |s| s["state"] == "gave-up");
+    assert_eq!(s["restarts"], 2);
+    assert!(
+        s["last_exit"].as_str().unwrap().contains("exit status 3"),
+        "{s}"
+    );
+    let table = russ_status(&sys);
+    assert!(
+        table.contains("crasher") && table.contains("gave-up"),
+        "{table}"
+    );
+    stop(russ, &sys);
+}
+
+#[test]
+fn a_hung_service_is_killed_and_restarted() {
+    let sys = system("hang", &[("hanger", "hang", 300, "max_restarts = 10")]);
+    let russ = up(&sys);
+    let first = wait_for(&sys, "hanger", "running with a pid", |s| s["pid"].is_u64()).clone();
+    let s = wait_for(&sys, "hanger", "a restart after a missed heartbeat", |s| {
+        s["restarts"].as_u64().unwrap_or(0) >= 1
+            && s["last_exit"]
+                .as_str()
+                .is_some_and(|e| e.contains("no heartbeat"))
+    });
+    assert!(
+        !pid_alive(first["pid"].as_u64().unwrap() as u32),
+        "the hung process was not killed"
+    );
+    assert!(s["state"] == "running" || s["state"] == "backoff", "{s}");
+    stop(russ, &sys);
+}
+
+#[test]
+fn sigterm_stops_every_child_even_one_that_ignores_it_and_leaves_no_iceoryx2_file() {
+    let sys = system(
+        "term",
+        &[
+            ("good", "healthy", 0, ""),
+            ("stubborn", "ignore-term", 0, "restart = \"always\""),
+        ],
+    );
+    let russ = up(&sys);
+    let good = wait_for(&sys, "good", "heartbeats", |s| {
+        s["heartbeat_age_ms"].is_u64()
+    });
+    let stubborn = wait_for(&sys, "stubborn", "heartbeats", |s| {
+        s["heartbeat_age_ms"].is_u64()
+    });
+    let pids = [
+        good["pid"].as_u64().unwrap() as u32,
+        stubborn["pid"].as_u64().unwrap() as u32,
+    ];
+    stop(russ, &sys);
+    for pid in pids {
+        assert!(!pid_alive(pid), "child {pid} outlived the supervisor");
+    }
+    let st = status(&sys);
+    assert_eq!(st["running"], false);
+    assert!(
+        service(&st, "stubborn").unwrap()["last_exit"]
+            .as_str()
+            .unwrap()
+            .contains("grace"),
+        "{st}"
+    );
+    assert!(Path::new(&sys.run_dir).exists());
+}
