@@ -121,9 +121,12 @@ pub struct ConfidenceMapper {
     /// Region rows `[top, bottom)` and columns `[left, right)`, px.
     rows: [usize; 2],
     cols: [usize; 2],
+    /// The confidence map; during [`compute`](Self::compute) first the pixel energies.
     map: Vec<f32>,
-    column_total: Vec<f64>,
-    column_cumulative: Vec<f64>,
+    /// Column energy totals in pass 1, cumulative energies in pass 2.
+    column_total: Vec<f32>,
+    column_base: Vec<f32>,
+    column_inverse_total: Vec<f32>,
 }
 
 /// `I` in `[0, 1]`: u8 grey levels / 255, f32 clamped, NaN as 0.
@@ -157,7 +160,8 @@ impl ConfidenceMapper {
             cols: frac_range(params.roi_left_frac, params.roi_right_frac, width),
             map: vec![0.0; height * width],
             column_total: vec![0.0; width],
-            column_cumulative: vec![0.0; width],
+            column_base: vec![0.0; width],
+            column_inverse_total: vec![0.0; width],
         })
     }
 
@@ -187,47 +191,61 @@ impl ConfidenceMapper {
             });
         }
         let w = self.width;
+        // Pass 1: the energy f(I) = I^2 of every pixel, kept in `map` for pass 2, and the total
+        // of every column.
         self.column_total.fill(0.0);
-        for row in pixels.chunks_exact(w) {
-            for (total, &p) in self.column_total.iter_mut().zip(row) {
+        for (row, energy_row) in pixels.chunks_exact(w).zip(self.map.chunks_exact_mut(w)) {
+            for ((total, &p), e) in self.column_total.iter_mut().zip(row).zip(energy_row) {
                 let i = clamped_intensity(p);
-                *total += f64::from(i * i);
+                *e = i * i;
+                *total += *e;
             }
         }
-        // Per column, the factor that turns the cumulative energy into a confidence decrement;
-        // 0 for dark columns, whose confidence is 0 everywhere (see the module doc).
-        for total in self.column_total.iter_mut() {
-            *total = if *total > self.dark_column_total && *total > 0.0 {
-                1.0 / *total
+        // Per column: C = base - cumulative * inverse_total, with base 1 for a column with
+        // signal and 0 (and inverse 0) for a dark one, whose confidence is 0 everywhere.
+        for ((total, base), inverse) in self
+            .column_total
+            .iter()
+            .zip(self.column_base.iter_mut())
+            .zip(self.column_inverse_total.iter_mut())
+        {
+            let has_signal = f64::from(*total) > self.dark_column_total && *total > 0.0;
+            (*base, *inverse) = if has_signal {
+                (1.0, 1.0 / *total)
             } else {
-                0.0
+                (0.0, 0.0)
             };
         }
-        self.column_cumulative.fill(0.0);
+        // Pass 2: the exclusive cumulative energy turns into confidence in place; the region's
+        // sums use that the depth weight y is constant along a row.
+        self.column_total.fill(0.0);
+        let cumulative = &mut self.column_total;
+        let [left, right] = self.cols;
+        let column_centres = (left..right).map(|c| c as f32 + 0.5);
         let (mut weighted_x, mut weight, mut confidence_sum) = (0.0f64, 0.0f64, 0.0f64);
-        for (r, (row, map_row)) in pixels
-            .chunks_exact(w)
-            .zip(self.map.chunks_exact_mut(w))
-            .enumerate()
-        {
-            let in_rows = (self.rows[0]..self.rows[1]).contains(&r);
-            let y = r as f64 + 0.5;
-            for (c, (&p, m)) in row.iter().zip(map_row.iter_mut()).enumerate() {
-                let inverse_total = self.column_total[c];
-                let confidence = if inverse_total > 0.0 {
-                    (1.0 - self.column_cumulative[c] * inverse_total).max(0.0)
-                } else {
-                    0.0
-                };
-                *m = confidence as f32;
-                let i = clamped_intensity(p);
-                self.column_cumulative[c] += f64::from(i * i);
-                if in_rows && (self.cols[0]..self.cols[1]).contains(&c) {
-                    let cy = confidence * y;
-                    weighted_x += (c as f64 + 0.5) * cy;
-                    weight += cy;
-                    confidence_sum += confidence;
-                }
+        for (r, map_row) in self.map.chunks_exact_mut(w).enumerate() {
+            for (((m, cum), base), inverse) in map_row
+                .iter_mut()
+                .zip(cumulative.iter_mut())
+                .zip(&self.column_base)
+                .zip(&self.column_inverse_total)
+            {
+                let energy = *m;
+                *m = (base - *cum * inverse).max(0.0);
+                *cum += energy;
+            }
+            if (self.rows[0]..self.rows[1]).contains(&r) {
+                let region = &map_row[left..right];
+                let row_sum: f32 = region.iter().sum();
+                let row_x: f32 = region
+                    .iter()
+                    .zip(column_centres.clone())
+                    .map(|(c, x)| c * x)
+                    .sum();
+                let y = r as f64 + 0.5;
+                weighted_x += y * f64::from(row_x);
+                weight += y * f64::from(row_sum);
+                confidence_sum += f64::from(row_sum);
             }
         }
         let region_px = ((self.rows[1] - self.rows[0]) * (self.cols[1] - self.cols[0])) as f64;
