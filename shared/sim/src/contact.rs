@@ -14,8 +14,8 @@
 //! `f_i = (k d_i (1 + d_i / d_s) + c d'_i) / N`, clamped at zero (tissue pushes, never pulls),
 //! where `d_i > 0` is the normal penetration, `d'_i` its rate from the probe velocity, `k` the
 //! small-strain stiffness (N/m, for the whole face), `d_s` the stiffening depth (soft tissue
-//! stiffens as it compresses) and `c` the damping (N s/m). With the defaults, 1.5 mm of uniform
-//! indentation gives about 5 N. Friction is Coulomb, regularised by the sliding speed:
+//! stiffens as it compresses) and `c` the damping (N s/m). With the defaults, 2 mm of uniform
+//! indentation (the default sweep's press) gives about 5.4 N. Friction is Coulomb, regularised by the sliding speed:
 //! `f_t = -mu f_i v_t / sqrt(|v_t|^2 + v_0^2)`, so it is smooth at rest and saturates at
 //! `mu f_i` when sliding faster than `v_0`.
 
@@ -87,7 +87,7 @@ pub struct ContactParams {
 impl Default for ContactParams {
     fn default() -> Self {
         ContactParams {
-            stiffness_n_per_m: 2500.0,
+            stiffness_n_per_m: 1800.0,
             stiffening_depth_mm: 4.0,
             damping_n_s_per_m: 30.0,
             friction_coefficient: 0.3,
@@ -193,29 +193,35 @@ impl ContactModel {
             ..ContactState::default()
         };
         let mut touching = 0usize;
-        for_each_face_sample(phantom, &self.probe, pose, p.lateral_samples, |_, point, pen| {
-            let Some(vertical) = pen else { return };
-            let Some(normal) = phantom.skin_normal(point.x, point.y) else {
-                return;
-            };
-            let depth = vertical * normal.z;
-            state.max_penetration_m = state.max_penetration_m.max(depth);
-            if depth < 0.0 {
-                return;
-            }
-            touching += 1;
-            let lever = point.coords - tip;
-            let velocity = twist.linear_m_s + twist.angular_rad_s.cross(&lever);
-            let normal_speed = velocity.dot(&normal);
-            let pressure = (k * depth * (1.0 + depth / d_s) - c * normal_speed).max(0.0);
-            let sliding = velocity - normal.into_inner() * normal_speed;
-            let friction = -sliding * (p.friction_coefficient * pressure)
-                / (sliding.norm_squared() + v0 * v0).sqrt();
-            let f = normal.into_inner() * pressure + friction;
-            state.force_n += f;
-            state.torque_nm += lever.cross(&f);
-            state.normal_force_n += pressure;
-        });
+        for_each_face_sample(
+            phantom,
+            &self.probe,
+            pose,
+            p.lateral_samples,
+            |_, point, pen| {
+                let Some(vertical) = pen else { return };
+                let Some(normal) = phantom.skin_normal(point.x, point.y) else {
+                    return;
+                };
+                let depth = vertical * normal.z;
+                state.max_penetration_m = state.max_penetration_m.max(depth);
+                if depth < 0.0 {
+                    return;
+                }
+                touching += 1;
+                let lever = point.coords - tip;
+                let velocity = twist.linear_m_s + twist.angular_rad_s.cross(&lever);
+                let normal_speed = velocity.dot(&normal);
+                let pressure = (k * depth * (1.0 + depth / d_s) - c * normal_speed).max(0.0);
+                let sliding = velocity - normal.into_inner() * normal_speed;
+                let friction = -sliding * (p.friction_coefficient * pressure)
+                    / (sliding.norm_squared() + v0 * v0).sqrt();
+                let f = normal.into_inner() * pressure + friction;
+                state.force_n += f;
+                state.torque_nm += lever.cross(&f);
+                state.normal_force_n += pressure;
+            },
+        );
         state.contact_fraction = touching as f64 / n;
         state
     }

@@ -1,1 +1,272 @@
-//! placeholder
+//! Simulated dataset writer: randomised "volunteers" (phantom + imaging parameters), scripted
+//! sweeps over each, and per sweep NPY arrays plus one `index.json`. Format: `DATASET.md`.
+//!
+//! Deterministic: the same arguments give byte-identical files. Every volunteer and sweep draws
+//! its parameters from its own ChaCha stream derived from the dataset seed, so adding
+//! volunteers does not change the existing ones.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array1, Array2, Array3, Array4};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::SimError;
+use crate::phantom::{Phantom, PhantomParams, VESSEL_COUNT, VesselParams};
+use crate::probe::ProbeParams;
+use crate::render::{FrameTruth, RenderParams, RenderScratch, render};
+use crate::sweep::{Sweep, SweepParams};
+
+/// Name and version written into `index.json`.
+pub const FORMAT: &str = "russ-sim-dataset";
+pub const FORMAT_VERSION: u32 = 1;
+
+/// One volunteer: the parameters its frames were rendered with.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct VolunteerRecord {
+    pub volunteer: usize,
+    pub phantom: PhantomParams,
+    pub render: RenderParams,
+}
+
+/// One sweep: its parameters and the files holding its arrays (relative to the dataset root).
+/// `extra_files` is for streams added later to the same sweep (for example gaze recordings),
+/// keyed by stream name; the writer leaves it empty.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SweepRecord {
+    pub volunteer: usize,
+    pub sweep: usize,
+    pub frames: usize,
+    pub sweep_params: SweepParams,
+    /// Vessel ids, in the order of the `V` axis of `masks`.
+    pub vessel_ids: Vec<u8>,
+    /// `[N, H, W]` uint8 B-mode frames.
+    pub frames_file: String,
+    /// `[N, V, H, W]` uint8 lumen masks (0/1).
+    pub masks_file: String,
+    /// `[N, 7]` float64 probe poses (probe -> phantom): x, y, z (m), qx, qy, qz, qw.
+    pub poses_file: String,
+    /// `[N, W]` float32 contact fraction per scan line.
+    pub contact_file: String,
+    /// `[N]` float64 time of each frame from the start of the sweep, s.
+    pub times_file: String,
+    #[serde(default)]
+    pub extra_files: BTreeMap<String, String>,
+}
+
+/// The whole of `index.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct DatasetIndex {
+    pub format: String,
+    pub format_version: u32,
+    /// Human-readable summary of the arrays and frames (see `DATASET.md`).
+    pub description: String,
+    pub seed: u64,
+    pub probe: ProbeParams,
+    pub volunteers: Vec<VolunteerRecord>,
+    pub sweeps: Vec<SweepRecord>,
+}
+
+/// Progress of [`write_sim_dataset`], reported after each frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DatasetProgress {
+    pub frames_done: usize,
+    pub frames_total: usize,
+}
+
+const DESCRIPTION: &str = "Simulated forearm B-mode sweeps. Per sweep: frames [N,H,W] u8; \
+masks [N,V,H,W] u8 lumen masks, V axis ordered as vessel_ids (1 superficial, 2 deep, 3 branch \
+of 1); poses [N,7] f64 probe->phantom x,y,z (m) + quaternion qx,qy,qz,qw; contact [N,W] f32 \
+per scan line in [0,1]; times [N] f64 s. Phantom frame: y along the arm (scan), z up out of \
+the skin. Probe frame: x lateral (image columns), y elevation, z depth (image rows).";
+
+/// Draws one volunteer's parameters (fat thickness, vessel sizes and depths, bumps, texture,
+/// bone, speckle and imaging).
+fn random_volunteer(rng: &mut ChaCha8Rng) -> (PhantomParams, RenderParams) {
+    let base = PhantomParams::default();
+    let phantom = PhantomParams {
+        seed: rng.random(),
+        height_ratio: rng.random_range(0.24..0.30),
+        radius_variation: rng.random_range(0.05..0.18),
+        bump_height_mm: rng.random_range(0.1..0.8),
+        bump_count: rng.random_range(4..16),
+        fat_thickness_mm: rng.random_range(1.5..6.0),
+        muscle_texture: rng.random_range(0.35..0.85),
+        bone: rng.random_bool(0.8),
+        bone_depth_mm: rng.random_range(24.0..32.0),
+        bone_lateral_mm: rng.random_range(8.0..16.0),
+        superficial: VesselParams {
+            lateral_mm: rng.random_range(-9.0..-4.0),
+            depth_mm: rng.random_range(3.5..5.5),
+            radius_mm: rng.random_range(1.0..1.65),
+        },
+        deep: VesselParams {
+            lateral_mm: rng.random_range(2.0..8.0),
+            depth_mm: rng.random_range(9.0..14.0),
+            radius_mm: rng.random_range(0.85..1.4),
+        },
+        branch_radius_mm: rng.random_range(0.85..1.3),
+        bifurcation_fraction: rng.random_range(0.35..0.6),
+        branch_separation_mm: rng.random_range(-10.0..-6.0),
+        vessel_wander_mm: rng.random_range(0.5..2.0),
+        ..base
+    };
+    let render = RenderParams {
+        gain_db: rng.random_range(-33.0..-27.0),
+        lateral_resolution_mm: rng.random_range(0.4..0.65),
+        axial_resolution_mm: rng.random_range(0.25..0.35),
+        scatterer_spacing_mm: rng.random_range(0.06..0.1),
+        ..RenderParams::default()
+    };
+    (phantom, render)
+}
+
+/// Draws one sweep: start 20-40 mm from the elbow end, 110-140 mm long (the paper's scans are
+/// 12.9 +/- 0.7 cm), a small lateral drift, 8-12 mm/s; one sweep in four tilted 5-8 degrees so
+/// the data holds contact loss.
+fn random_sweep(rng: &mut ChaCha8Rng) -> SweepParams {
+    let x0 = rng.random_range(-4.0..2.0);
+    let y0 = rng.random_range(20.0..40.0);
+    let length = rng.random_range(110.0..140.0);
+    let tilt = if rng.random_bool(0.25) {
+        rng.random_range(5.0..8.0) * if rng.random_bool(0.5) { 1.0 } else { -1.0 }
+    } else {
+        rng.random_range(-2.0..2.0)
+    };
+    SweepParams {
+        start_mm: [x0, y0],
+        end_mm: [x0 + rng.random_range(-3.0..3.0), y0 + length],
+        speed_mm_s: rng.random_range(8.0..12.0),
+        press_depth_mm: rng.random_range(1.8..2.6),
+        tilt_deg: tilt,
+    }
+}
+
+fn npy<T: ndarray_npy::WriteNpyExt + ?Sized>(path: &Path, array: &T) -> Result<(), SimError> {
+    ndarray_npy::write_npy(path, array).map_err(|e| SimError::Npy {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+fn shape_error(path: &Path, e: ndarray::ShapeError) -> SimError {
+    SimError::Npy {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// Writes `volunteers x sweeps_per_volunteer` sweeps of `frames_per_sweep` frames each into
+/// `out_dir` (created if missing) with the default probe, and `index.json`; calls `progress`
+/// after every frame. Returns the index that was written.
+pub fn write_sim_dataset(
+    out_dir: &Path,
+    volunteers: usize,
+    sweeps_per_volunteer: usize,
+    seed: u64,
+    frames_per_sweep: usize,
+    mut progress: impl FnMut(DatasetProgress),
+) -> Result<DatasetIndex, SimError> {
+    let probe = ProbeParams::default();
+    let (w, h) = (probe.width_px, probe.height_px);
+    let n = frames_per_sweep;
+    let frames_total = volunteers * sweeps_per_volunteer * n;
+    let mut frames_done = 0;
+    std::fs::create_dir_all(out_dir).map_err(|e| SimError::io(out_dir, e))?;
+    let mut index = DatasetIndex {
+        format: FORMAT.into(),
+        format_version: FORMAT_VERSION,
+        description: DESCRIPTION.into(),
+        seed,
+        probe,
+        volunteers: Vec::with_capacity(volunteers),
+        sweeps: Vec::with_capacity(volunteers * sweeps_per_volunteer),
+    };
+    let mut truth = FrameTruth::new(&probe);
+    let mut frame = vec![0u8; w * h];
+    for volunteer in 0..volunteers {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(volunteer as u64);
+        let (phantom_params, render_params) = random_volunteer(&mut rng);
+        let phantom = Phantom::new(&phantom_params)?;
+        let mut scratch = RenderScratch::new(&probe, &render_params)?;
+        index.volunteers.push(VolunteerRecord {
+            volunteer,
+            phantom: phantom_params,
+            render: render_params,
+        });
+        for sweep_index in 0..sweeps_per_volunteer {
+            let sweep_params = random_sweep(&mut rng);
+            let sweep = Sweep::new(&sweep_params, &phantom)?;
+            let mut frames = Vec::with_capacity(n * w * h);
+            let mut masks = vec![0u8; n * VESSEL_COUNT * w * h];
+            let mut poses = Vec::with_capacity(n * 7);
+            let mut contact = Vec::with_capacity(n * w);
+            let mut times = Vec::with_capacity(n);
+            for k in 0..n {
+                let t = sweep.duration_s() * k as f64 / (n.max(2) - 1) as f64;
+                let pose = sweep.pose_at(&phantom, t);
+                render(&phantom, &pose, &mut frame, &mut truth, &mut scratch)?;
+                frames.extend_from_slice(&frame);
+                for (slot, v) in truth.vessels().iter().enumerate() {
+                    // Ids are 1..=VESSEL_COUNT, so id - 1 is the V index.
+                    let at = (k * VESSEL_COUNT + (v.id - 1) as usize) * w * h;
+                    masks[at..at + w * h].copy_from_slice(truth.mask(slot));
+                }
+                let q = pose.rotation.coords;
+                let p = pose.translation.vector;
+                poses.extend_from_slice(&[p.x, p.y, p.z, q.x, q.y, q.z, q.w]);
+                contact.extend_from_slice(truth.contact());
+                times.push(t);
+                frames_done += 1;
+                progress(DatasetProgress {
+                    frames_done,
+                    frames_total,
+                });
+            }
+            let dir = format!("v{volunteer:03}/s{sweep_index:02}");
+            let abs = out_dir.join(&dir);
+            std::fs::create_dir_all(&abs).map_err(|e| SimError::io(&abs, e))?;
+            let file = |name: &str| (format!("{dir}/{name}.npy"), abs.join(format!("{name}.npy")));
+            let (frames_file, path) = file("frames");
+            let array =
+                Array3::from_shape_vec((n, h, w), frames).map_err(|e| shape_error(&path, e))?;
+            npy(&path, &array)?;
+            let (masks_file, path) = file("masks");
+            let array = Array4::from_shape_vec((n, VESSEL_COUNT, h, w), masks)
+                .map_err(|e| shape_error(&path, e))?;
+            npy(&path, &array)?;
+            let (poses_file, path) = file("poses");
+            let array = Array2::from_shape_vec((n, 7), poses).map_err(|e| shape_error(&path, e))?;
+            npy(&path, &array)?;
+            let (contact_file, path) = file("contact");
+            let array =
+                Array2::from_shape_vec((n, w), contact).map_err(|e| shape_error(&path, e))?;
+            npy(&path, &array)?;
+            let (times_file, path) = file("times");
+            npy(&path, &Array1::from_vec(times))?;
+            index.sweeps.push(SweepRecord {
+                volunteer,
+                sweep: sweep_index,
+                frames: n,
+                sweep_params,
+                vessel_ids: (1..=VESSEL_COUNT as u8).collect(),
+                frames_file,
+                masks_file,
+                poses_file,
+                contact_file,
+                times_file,
+                extra_files: BTreeMap::new(),
+            });
+        }
+    }
+    let index_path: PathBuf = out_dir.join("index.json");
+    let text = serde_json::to_string_pretty(&index).map_err(|source| SimError::Json {
+        path: index_path.clone(),
+        source,
+    })?;
+    std::fs::write(&index_path, text).map_err(|e| SimError::io(&index_path, e))?;
+    Ok(index)
+}

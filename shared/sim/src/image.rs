@@ -25,10 +25,12 @@ pub fn read_png_gray(path: &Path) -> Result<GrayImage, SimError> {
     let mut decoder = png::Decoder::new(BufReader::new(file));
     decoder.set_transformations(png::Transformations::normalize_to_color8());
     let mut reader = decoder.read_info().map_err(decode_err)?;
-    let size = reader.output_buffer_size().ok_or_else(|| SimError::PngDecode {
-        path: path.to_path_buf(),
-        reason: "image too large".into(),
-    })?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| SimError::PngDecode {
+            path: path.to_path_buf(),
+            reason: "image too large".into(),
+        })?;
     let mut buf = vec![0u8; size];
     let info = reader.next_frame(&mut buf).map_err(decode_err)?;
     let (width, height) = (info.width as usize, info.height as usize);

@@ -94,7 +94,7 @@ pub struct PhantomParams {
     /// Lateral semi-axis of the cross-section at the elbow end, mm.
     pub radius_mm: f64,
     /// Vertical / lateral semi-axis ratio of the cross-section (flatness of the top), 1.
-    /// 0.35 with 38 mm gives a crest curvature radius of about 109 mm.
+    /// 0.28 with 38 mm gives a crest curvature radius of about 136 mm.
     pub height_ratio: f64,
     /// Fractional narrowing of the arm from the elbow end to the wrist end, 1.
     pub radius_variation: f64,
@@ -142,7 +142,7 @@ impl Default for PhantomParams {
             seed: 1,
             length_mm: 200.0,
             radius_mm: 38.0,
-            height_ratio: 0.35,
+            height_ratio: 0.28,
             radius_variation: 0.12,
             bump_height_mm: 0.4,
             bump_count: 10,
@@ -151,8 +151,8 @@ impl Default for PhantomParams {
             fascia_thickness_mm: 0.5,
             muscle_texture: 0.6,
             bone: true,
-            bone_depth_mm: 25.0,
-            bone_radius_mm: 7.0,
+            bone_depth_mm: 28.0,
+            bone_radius_mm: 6.0,
             bone_lateral_mm: 12.0,
             superficial: VesselParams {
                 lateral_mm: -6.0,
@@ -182,8 +182,18 @@ impl Validate for PhantomParams {
         p.range(key(at, "radius_variation"), self.radius_variation, 0.0, 0.4);
         p.range(key(at, "bump_height_mm"), self.bump_height_mm, 0.0, 2.0);
         p.range(key(at, "bump_count"), self.bump_count, 0, 64);
-        p.range(key(at, "skin_thickness_mm"), self.skin_thickness_mm, 0.5, 3.0);
-        p.range(key(at, "fat_thickness_mm"), self.fat_thickness_mm, 0.5, 15.0);
+        p.range(
+            key(at, "skin_thickness_mm"),
+            self.skin_thickness_mm,
+            0.5,
+            3.0,
+        );
+        p.range(
+            key(at, "fat_thickness_mm"),
+            self.fat_thickness_mm,
+            0.5,
+            15.0,
+        );
         p.range(
             key(at, "fascia_thickness_mm"),
             self.fascia_thickness_mm,
@@ -193,7 +203,12 @@ impl Validate for PhantomParams {
         p.range(key(at, "muscle_texture"), self.muscle_texture, 0.0, 1.0);
         p.range(key(at, "bone_depth_mm"), self.bone_depth_mm, 10.0, 60.0);
         p.range(key(at, "bone_radius_mm"), self.bone_radius_mm, 2.0, 15.0);
-        p.range(key(at, "bone_lateral_mm"), self.bone_lateral_mm, -30.0, 30.0);
+        p.range(
+            key(at, "bone_lateral_mm"),
+            self.bone_lateral_mm,
+            -30.0,
+            30.0,
+        );
         if self.bone && self.bone_radius_mm >= self.bone_depth_mm - 3.0 {
             p.push(
                 key(at, "bone_radius_mm"),
@@ -543,7 +558,7 @@ impl Phantom {
             }),
             ..superficial.clone()
         };
-        let bone = params.bone.then(|| Bone {
+        let bone = params.bone.then_some(Bone {
             lateral_m: params.bone_lateral_mm * MM,
             depth_m: params.bone_depth_mm * MM,
             radius_m: params.bone_radius_mm * MM,
@@ -664,8 +679,8 @@ impl Phantom {
         // Lattice spacing (x, y, z) of the streaks, mm: long laterally and along the arm, thin
         // in depth.
         let (scale, gain) = match tissue {
-            Tissue::Muscle => ([1.8, 6.0, 0.35], 1.6),
-            Tissue::Fat => ([1.2, 4.0, 0.6], 2.4),
+            Tissue::Muscle => ([3.0, 8.0, 0.3], 1.0),
+            Tissue::Fat => ([2.0, 5.0, 0.5], 1.5),
             _ => return 1.0,
         };
         let v = value_noise(
@@ -677,8 +692,8 @@ impl Phantom {
             ],
         );
         // Only the upper tail of the noise becomes bright bands; the rest stays at base level.
-        let band = (v - 0.35).max(0.0);
-        1.0 - 0.25 * strength + strength * gain * band * 3.0
+        let band = (v - 0.15).max(0.0);
+        1.0 - 0.4 * strength + strength * gain * band * 6.0
     }
 
     /// Seed of the scatterer lattice.

@@ -76,13 +76,13 @@ pub struct Acoustics {
 impl Default for Acoustics {
     fn default() -> Self {
         Acoustics {
-            skin: acoustics(1.4, 0.8),
+            skin: acoustics(2.0, 0.8),
             fat: acoustics(0.45, 0.5),
             fascia: acoustics(2.4, 0.8),
             muscle: acoustics(0.75, 0.6),
-            vessel_wall: acoustics(2.6, 0.8),
+            vessel_wall: acoustics(3.0, 0.8),
             blood: acoustics(0.03, 0.15),
-            bone_cortex: acoustics(5.0, 12.0),
+            bone_cortex: acoustics(12.0, 6.0),
             bone: acoustics(0.3, 20.0),
         }
     }
@@ -139,7 +139,8 @@ pub struct RenderParams {
     pub gain_db: f64,
     /// Displayed dynamic range of the log compression, dB.
     pub dynamic_range_db: f64,
-    /// Receiver noise amplitude relative to the scatterer field, 1.
+    /// Receiver noise amplitude relative to the scatterer field at echogenicity 1, before gain
+    /// and TGC (which amplify it like the echoes), 1.
     pub noise_floor: f64,
     /// Sigma of the Gaussian speckle-reduction filter applied to the log-compressed image, as
     /// scanners do, pixels (0 = off).
@@ -152,15 +153,15 @@ impl Default for RenderParams {
     fn default() -> Self {
         RenderParams {
             frequency_mhz: 10.0,
-            axial_resolution_mm: 0.35,
-            lateral_resolution_mm: 0.6,
+            axial_resolution_mm: 0.3,
+            lateral_resolution_mm: 0.5,
             scatterer_spacing_mm: 0.08,
             elevation_correlation_mm: 0.3,
             tgc_db_per_cm: 10.0,
-            gain_db: 0.0,
-            dynamic_range_db: 55.0,
-            noise_floor: 0.01,
-            speckle_reduction_px: 0.8,
+            gain_db: -30.0,
+            dynamic_range_db: 60.0,
+            noise_floor: 0.002,
+            speckle_reduction_px: 1.0,
             acoustics: Acoustics::default(),
         }
     }
@@ -532,7 +533,13 @@ pub fn render(
     compress(probe_pose, scratch);
     if !scratch.smoothing_kernel.is_empty() {
         let kernel = &scratch.smoothing_kernel;
-        separable_blur(&mut scratch.field[0], &mut scratch.tmp, (w, h), kernel, kernel);
+        separable_blur(
+            &mut scratch.field[0],
+            &mut scratch.tmp,
+            (w, h),
+            kernel,
+            kernel,
+        );
     }
     for col in 0..w {
         for row in 0..h {
@@ -657,10 +664,8 @@ fn fill_field(
             let index = tissue_index(tissue);
             let echo = scratch.echo[index] * wall_gain * phantom.texture(tissue, &p);
             let amplitude = echo * transmission * scratch.tgc[row];
-            let looks = speckle_lattice(
-                seed,
-                [p.x * inv_spacing, p.y * inv_elev, p.z * inv_spacing],
-            );
+            let looks =
+                speckle_lattice(seed, [p.x * inv_spacing, p.y * inv_elev, p.z * inv_spacing]);
             for (component, look) in scratch.field.iter_mut().zip(looks) {
                 component[col * h + row] = look * amplitude;
             }
@@ -721,10 +726,12 @@ fn compress(pose: &Isometry3<f64>, scratch: &mut RenderScratch) {
     // 10 log10(power) = (10 / ln 10) ln(power).
     let db_per_ln = 10.0 / std::f32::consts::LN_10;
     let [re_a, im_a, re_b, im_b] = &mut scratch.field;
+    let tgc = &scratch.tgc;
     for col in 0..w {
-        for row in 0..h {
+        for (row, gain) in tgc.iter().enumerate() {
             let i = col * h + row;
             let bits = hash3(nonce, col as i64, row as i64, 0);
+            let noise = noise * gain;
             let n = |k: u32| noise * (((bits >> (16 * k)) as u16) as f32 * (2.0 / 65_536.0) - 1.0);
             let power = 0.5
                 * ((re_a[i] + n(0)).powi(2)

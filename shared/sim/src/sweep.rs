@@ -32,7 +32,7 @@ impl Default for SweepParams {
             start_mm: [-1.0, 30.0],
             end_mm: [-1.0, 160.0],
             speed_mm_s: 10.0,
-            press_depth_mm: 1.5,
+            press_depth_mm: 2.0,
             tilt_deg: 0.0,
         }
     }
@@ -44,10 +44,13 @@ impl Validate for SweepParams {
             p.range(key(at, &format!("{name}[0]")), point[0], -40.0, 40.0);
             p.range(key(at, &format!("{name}[1]")), point[1], 0.0, 400.0);
         }
-        let length =
-            (self.end_mm[0] - self.start_mm[0]).hypot(self.end_mm[1] - self.start_mm[1]);
+        let length = (self.end_mm[0] - self.start_mm[0]).hypot(self.end_mm[1] - self.start_mm[1]);
         if length < 1.0 {
-            p.push(key(at, "end_mm"), length, "at least 1 mm away from start_mm");
+            p.push(
+                key(at, "end_mm"),
+                length,
+                "at least 1 mm away from start_mm",
+            );
         }
         p.range(key(at, "speed_mm_s"), self.speed_mm_s, 0.1, 200.0);
         p.range(key(at, "press_depth_mm"), self.press_depth_mm, 0.0, 8.0);
