@@ -14,3 +14,7 @@ pub mod control;
 pub mod fri;
 pub mod kinematics;
 pub mod session;
+
+/// The nalgebra this crate's API uses (poses, Jacobians, wrenches), for callers without their
+/// own dependency on it.
+pub use nalgebra;
