@@ -630,11 +630,22 @@ impl Phantom {
         }
     }
 
-    /// Bone tissue at `p` (cortex or interior), if `p` is inside the bone.
-    #[inline]
-    pub fn bone_at(&self, p: &Point3<f64>) -> Option<Tissue> {
+    /// Height `z` of the bone axis at `y`, m, if the phantom has a bone.
+    pub fn bone_axis_z_m(&self, y: f64) -> Option<f64> {
         let b = self.bone.as_ref()?;
-        let axis_z = self.skin.smooth_height_m(b.lateral_m, p.y) - b.depth_m;
+        Some(self.skin.smooth_height_m(b.lateral_m, y) - b.depth_m)
+    }
+
+    /// Bone tissue at `p` (cortex or interior), if `p` is inside the bone.
+    pub fn bone_at(&self, p: &Point3<f64>) -> Option<Tissue> {
+        self.bone_at_axis(p, self.bone_axis_z_m(p.y)?)
+    }
+
+    /// [`Phantom::bone_at`] with the axis height at `p.y` already known (the renderer
+    /// evaluates it once per knot of a scan line, not per pixel).
+    #[inline]
+    pub fn bone_at_axis(&self, p: &Point3<f64>, axis_z: f64) -> Option<Tissue> {
+        let b = self.bone.as_ref()?;
         let r = ((p.x - b.lateral_m).powi(2) + (p.z - axis_z).powi(2)).sqrt();
         if r < b.radius_m - b.cortex_m {
             Some(Tissue::Bone)

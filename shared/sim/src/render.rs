@@ -615,6 +615,7 @@ fn fill_field(
         let mut knot_rows = (0usize, KNOT_ROWS.min(h - 1));
         let mut knot_depth = (depth_at(knot_rows.0), depth_at(knot_rows.1));
         let mut layers = phantom.layers(origin.x, origin.y);
+        let mut bone_axis = phantom.bone_axis_z_m(origin.y);
         for row in 0..h {
             let p = origin + beam * probe.row_depth_m(row);
             if row > knot_rows.1 {
@@ -622,6 +623,7 @@ fn fill_field(
                 knot_depth = (knot_depth.1, depth_at(next));
                 knot_rows = (knot_rows.1, next);
                 layers = phantom.layers(p.x, p.y);
+                bone_axis = phantom.bone_axis_z_m(p.y);
             }
             let t = (row - knot_rows.0) as f64 / (knot_rows.1 - knot_rows.0).max(1) as f64;
             let depth = knot_depth.0 + (knot_depth.1 - knot_depth.0) * t;
@@ -633,7 +635,7 @@ fn fill_field(
             let mut wall_gain = 1.0f32;
             if tissue != Tissue::Air {
                 if bone_top.is_some_and(|top| depth > top)
-                    && let Some(b) = phantom.bone_at(&p)
+                    && let Some(b) = bone_axis.and_then(|z| phantom.bone_at_axis(&p, z))
                 {
                     tissue = b;
                 }
@@ -689,12 +691,21 @@ fn separable_blur(
         let src = &data[col * h..(col + 1) * h];
         let dst = &mut tmp[col * h..(col + 1) * h];
         for (row, d) in dst.iter_mut().enumerate() {
-            let mut acc = 0.0f32;
-            for (k, weight) in axial.iter().enumerate() {
-                let r = (row as isize + k as isize - half).clamp(0, h as isize - 1) as usize;
-                acc += weight * src[r];
-            }
-            *d = acc;
+            let start = row as isize - half;
+            *d = if start >= 0 && start as usize + axial.len() <= h {
+                // Interior: a plain dot product the compiler vectorises.
+                let window = &src[start as usize..start as usize + axial.len()];
+                window.iter().zip(axial).map(|(s, k)| s * k).sum()
+            } else {
+                axial
+                    .iter()
+                    .enumerate()
+                    .map(|(k, weight)| {
+                        let r = (start + k as isize).clamp(0, h as isize - 1) as usize;
+                        weight * src[r]
+                    })
+                    .sum()
+            };
         }
     }
     let half = (lateral.len() / 2) as isize;
