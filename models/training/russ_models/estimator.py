@@ -1,7 +1,7 @@
 """Human intention estimator: gaze and mask histories -> attention heatmap (paper sec. III-B).
 
 Two 3D-conv encoders, one over the gaze-heatmap history and one over the mask history, both
-[1, 1, T, H, W], with 2x 3D max pooling between stages (time and space shrink together). At each
+[1, 1, T, H, W] (the lite variant first max-pools time by 4), with 2x 3D max pooling between stages (time and space shrink together). At each
 scale the 3D features are folded to 2D: a 1x1x1 conv squeezes the channels, then time is stacked
 into channels (a static reshape) and a 1x1 2D conv mixes them. A 2D decoder climbs from the
 deepest scale with skips from both encoders; a 1x1 conv and a sigmoid give the attention heatmap.
@@ -76,12 +76,16 @@ class IntentionEstimator(nn.Module):
     """Inputs `gaze_history` and `mask_history` [1, 1, T, size, size] in [0, 1] (oldest frame
     first); output `attention` [1, 1, size, size] in [0, 1]."""
 
-    def __init__(self, frames: int, size: int, widths: tuple[int, ...], squeeze: int):
+    def __init__(self, frames: int, size: int, widths: tuple[int, ...], squeeze: int, time_pool: int = 1):
         super().__init__()
+        if frames % (time_pool << (len(widths) - 1)) != 0:
+            raise ValueError(f"{frames} frames do not pool by {time_pool} and then halve {len(widths) - 1} times")
         self.frames, self.size = frames, size
+        # Max over `time_pool` consecutive frames before the 3D encoders (identity when 1).
+        self.time_pool = nn.MaxPool3d((time_pool, 1, 1)) if time_pool > 1 else nn.Identity()
         self.gaze_encoder = Encoder3d(widths)
         self.mask_encoder = Encoder3d(widths)
-        scales = [frames >> i for i in range(len(widths))]
+        scales = [(frames // time_pool) >> i for i in range(len(widths))]
         self.gaze_folds = nn.ModuleList(TimeFold(w, t, squeeze, w) for w, t in zip(widths, scales))
         self.mask_folds = nn.ModuleList(TimeFold(w, t, squeeze, w) for w, t in zip(widths, scales))
         self.up = nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
@@ -96,8 +100,10 @@ class IntentionEstimator(nn.Module):
         self.head = nn.Conv2d(widths[0], 1, 1)
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
-        gaze = [fold(f) for fold, f in zip(self.gaze_folds, self.gaze_encoder(gaze_history))]
-        mask = [fold(f) for fold, f in zip(self.mask_folds, self.mask_encoder(mask_history))]
+        gaze_features = self.gaze_encoder(self.time_pool(gaze_history))
+        mask_features = self.mask_encoder(self.time_pool(mask_history))
+        gaze = [fold(f) for fold, f in zip(self.gaze_folds, gaze_features)]
+        mask = [fold(f) for fold, f in zip(self.mask_folds, mask_features)]
         x = self.bottom(torch.cat([gaze[-1], mask[-1]], dim=1))
         for i, decoder in enumerate(self.decoders):
             level = len(gaze) - 2 - i
@@ -106,8 +112,10 @@ class IntentionEstimator(nn.Module):
 
 
 def lite() -> IntentionEstimator:
-    """CPU variant: T = 64, 64x64 histories, channels 2-4-8-16."""
-    return IntentionEstimator(64, 64, (2, 4, 8, 16), squeeze=1)
+    """CPU variant: T = 64, 64x64 histories, channels 2-4-8-16; the histories are max-pooled over
+    4 frames (133 ms, about half a fixation) first, because ONNX Runtime's CPU 3D convolution with
+    few channels is memory-bound: at full T it alone took 3x the segmenter's time on 2 cores."""
+    return IntentionEstimator(64, 64, (2, 4, 8, 16), squeeze=1, time_pool=4)
 
 
 def paper() -> IntentionEstimator:

@@ -5,7 +5,7 @@ bottleneck (H/16); at levels 4, 3, 2 (H/8, H/4, H/2) a transformer attention blo
 features (queries) attend to the heatmap encoder's features of the same level, average-pooled to a
 small token grid (UTNet-style subsampling keeps the cost linear in the query count). The attended
 features are concatenated with the image encoder's skip features. Level 1 (H) is a plain U-Net
-level. A 1x1 conv and a sigmoid give the mask. An all-zero heatmap means "segment every vessel".
+level. The two bottlenecks are concatenated and mixed by a 1x1 conv before the decoder. A 1x1 conv and a sigmoid give the mask. An all-zero heatmap means "segment every vessel".
 """
 
 import torch
@@ -56,6 +56,9 @@ class GazeGuidedSegmenter(nn.Module):
         self.image_encoder = ResidualEncoder(1, widths)
         self.heat_encoder = ResidualEncoder(1, widths)
         bottleneck = 2 * widths[-1]
+        # Both bottlenecks (H/16) meet here: the heatmap's coarsest features steer the decoder
+        # from its first level on.
+        self.bottleneck_fuse = nn.Sequential(nn.Conv2d(2 * bottleneck, bottleneck, 1), nn.ReLU(inplace=True))
         # Decoder levels from deep to shallow: level 4 (H/8) .. level 1 (H).
         ins = [bottleneck, *reversed(widths[1:])]
         outs = list(reversed(widths))
@@ -64,14 +67,13 @@ class GazeGuidedSegmenter(nn.Module):
             HeatmapAttention(o, max(1, o // head_width), token_grid, size // (8 >> lvl))
             for lvl, o in enumerate(outs[:3])
         )
-        self.fuse = nn.ModuleList(
-            ResidualBlock(2 * o, o) for o in outs
-        )
+        self.fuse = nn.ModuleList(ResidualBlock(2 * o, o) for o in outs)
         self.head = nn.Conv2d(widths[0], 1, 1)
 
     def forward(self, image: torch.Tensor, heatmap: torch.Tensor) -> torch.Tensor:
-        image_skips, x = self.image_encoder(image)
-        heat_skips, _ = self.heat_encoder(heatmap)
+        image_skips, image_bottom = self.image_encoder(image)
+        heat_skips, heat_bottom = self.heat_encoder(heatmap)
+        x = self.bottleneck_fuse(torch.cat([image_bottom, heat_bottom], dim=1))
         for level, (up, fuse) in enumerate(zip(self.ups, self.fuse)):
             skip_index = len(image_skips) - 1 - level
             x = up(x)
