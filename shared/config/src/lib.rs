@@ -10,8 +10,16 @@
 //! every value's range, collecting all problems; each names the file, the key, the value and
 //! what is allowed.
 
+mod gaze;
+mod grabber;
+mod models;
+mod robot;
 mod schema;
 
+pub use gaze::*;
+pub use grabber::*;
+pub use models::*;
+pub use robot::*;
 pub use schema::*;
 
 use russ_core::validate::{Problems, Validate};

@@ -13,6 +13,18 @@ pub struct SystemConfig {
     /// The services `russ up` starts, by name.
     pub services: BTreeMap<String, ServiceSpec>,
     pub sizes: Sizes,
+    /// The simulated phantom, probe and scripted sweep (simulation only).
+    pub sim: crate::SimSection,
+    /// Frame source.
+    pub grabber: crate::GrabberSection,
+    /// Eye-tracker source, gaze heatmaps.
+    pub gaze: crate::GazeSection,
+    /// The 64-frame history.
+    pub history: crate::HistorySection,
+    /// Model runtime, estimator and segmenter.
+    pub models: crate::ModelsSection,
+    /// FRI link, kinematics, control laws and guards.
+    pub robot: crate::RobotSection,
 }
 
 /// Names of the services the system is made of; each is the binary `russ-<name>`.
@@ -31,6 +43,12 @@ impl Validate for SystemConfig {
         self.system.validate(&key(at, "system"), p);
         self.supervisor.validate(&key(at, "supervisor"), p);
         self.sizes.validate(&key(at, "sizes"), p);
+        self.sim.validate(&key(at, "sim"), p);
+        self.grabber.validate(&key(at, "grabber"), p);
+        self.gaze.validate(&key(at, "gaze"), p);
+        self.history.validate(&key(at, "history"), p);
+        self.models.validate(&key(at, "models"), p);
+        self.robot.validate(&key(at, "robot"), p);
         for (name, spec) in &self.services {
             let at_service = key(&key(at, "services"), name);
             if !KNOWN_SERVICES.contains(&name.as_str()) && spec.command.is_empty() {

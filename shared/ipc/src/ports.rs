@@ -67,6 +67,17 @@ impl fmt::Display for Shape {
     }
 }
 
+type SliceService<C> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    [<C as SliceChannel>::Elem],
+    <C as SliceChannel>::Header,
+>;
+type ValueService<C> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    <C as ValueChannel>::Msg,
+    (),
+>;
+
 /// This process's iceoryx2 node: the factory for every port it uses.
 pub struct Ipc {
     node: Node<ipc::Service>,
@@ -139,14 +150,7 @@ impl Ipc {
     fn slice_service<C: SliceChannel>(
         &self,
         shape: Shape,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-            ipc::Service,
-            [C::Elem],
-            C::Header,
-        >,
-        ChannelOpenError,
-    > {
+    ) -> Result<SliceService<C>, ChannelOpenError> {
         let cap = C::CAPACITY;
         let key = AttributeKey::try_from("shape").map_err(|e| other(C::NAME, e))?;
         let value =
@@ -165,12 +169,7 @@ impl Ipc {
         .map_err(|e| classify_open_error(C::NAME, Some(shape), e))
     }
 
-    fn value_service<C: ValueChannel>(
-        &self,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, C::Msg, ()>,
-        ChannelOpenError,
-    > {
+    fn value_service<C: ValueChannel>(&self) -> Result<ValueService<C>, ChannelOpenError> {
         configure(
             self.node
                 .service_builder(&service_name(C::NAME)?)
