@@ -75,9 +75,22 @@ pub struct Runtime {
 struct RuntimeInner {
     environment: Environment,
     library: PathBuf,
+    /// The provider the config asked for; `execution_provider` is what sessions get.
+    requested_provider: ExecutionProviderKind,
     execution_provider: ExecutionProviderKind,
     intra_threads: usize,
     spinning: bool,
+}
+
+impl std::fmt::Debug for Runtime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Runtime")
+            .field("library", &self.inner.library)
+            .field("execution_provider", &self.inner.execution_provider)
+            .field("intra_threads", &self.inner.intra_threads)
+            .field("spinning", &self.inner.spinning)
+            .finish_non_exhaustive()
+    }
 }
 
 /// The runtime of this process once one was initialised.
@@ -119,6 +132,7 @@ impl Runtime {
             inner: Arc::new(RuntimeInner {
                 environment,
                 library,
+                requested_provider: params.execution_provider,
                 execution_provider,
                 intra_threads: params.intra_threads,
                 spinning: params.spinning,
@@ -154,18 +168,17 @@ impl Runtime {
             .onnxruntime_library
             .as_deref()
             .is_some_and(|path| path != inner.library);
-        let provider_differs = params.execution_provider != inner.execution_provider
-            && inner.execution_provider != ExecutionProviderKind::Cpu;
         if library_differs
-            || provider_differs
+            || params.execution_provider != inner.requested_provider
             || params.intra_threads != inner.intra_threads
             || params.spinning != inner.spinning
         {
             WARNED.call_once(|| {
                 eprintln!(
                     "russ-infer: warning: ONNX Runtime is already initialised in this process \
-                     ({}, {} threads, spinning {}); later settings are ignored",
+                     ({}, {:?} provider, {} threads, spinning {}); later settings are ignored",
                     inner.library.display(),
+                    inner.execution_provider,
                     inner.intra_threads,
                     inner.spinning
                 );
