@@ -5,12 +5,23 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn check(path: &Path) -> (bool, String) {
-    let out = Command::new(bin("russ")).arg("check").arg("--config").arg(path).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr))
+    let out = Command::new(bin("russ"))
+        .arg("check")
+        .arg("--config")
+        .arg(path)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr),
+    )
 }
 
 #[test]
@@ -25,7 +36,10 @@ fn shipped_configs_pass() {
 #[test]
 fn broken_configs_name_their_problems() {
     let cases: &[(&str, &[&str])] = &[
-        ("unknown_key.toml", &["unknown field `budgett_ms`", "budget_ms"]),
+        (
+            "unknown_key.toml",
+            &["unknown field `budgett_ms`", "budget_ms"],
+        ),
         (
             "out_of_range.toml",
             &[
@@ -38,8 +52,14 @@ fn broken_configs_name_their_problems() {
                 "`services.grabber.restart_window_s` = 0",
             ],
         ),
-        ("bad_policy.toml", &["sometimes", "never", "on-failure", "always"]),
-        ("unknown_service.toml", &["`services.frobnicator`", "or any name with a `command`"]),
+        (
+            "bad_policy.toml",
+            &["sometimes", "never", "on-failure", "always"],
+        ),
+        (
+            "unknown_service.toml",
+            &["`services.frobnicator`", "or any name with a `command`"],
+        ),
         ("not_toml.toml", &["not_toml.toml", "line 1"]),
         ("wrong_type.toml", &["frame_width", "invalid type"]),
     ];
@@ -47,7 +67,10 @@ fn broken_configs_name_their_problems() {
         let path = repo().join("tests/configs").join(file);
         let (ok, text) = check(&path);
         assert!(!ok, "{file} passed but is broken");
-        assert!(text.contains(file), "{file}: the message does not name the file:\n{text}");
+        assert!(
+            text.contains(file),
+            "{file}: the message does not name the file:\n{text}"
+        );
         for e in *expected {
             assert!(text.contains(e), "{file}: expected {e:?} in:\n{text}");
         }
@@ -58,5 +81,8 @@ fn broken_configs_name_their_problems() {
 fn a_missing_config_file_is_named() {
     let (ok, text) = check(Path::new("/nonexistent/system.toml"));
     assert!(!ok);
-    assert!(text.contains("/nonexistent/system.toml") && text.contains("cannot read"), "{text}");
+    assert!(
+        text.contains("/nonexistent/system.toml") && text.contains("cannot read"),
+        "{text}"
+    );
 }
