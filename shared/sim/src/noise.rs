@@ -5,13 +5,16 @@
 //! between nodes interpolates trilinearly. So two frames at nearby poses sample the same field
 //! (coherent speckle), and the field needs no memory however large the phantom is.
 
-/// Mixes lattice coordinates and a seed into 64 well-distributed bits (splitmix64 finaliser).
-#[inline]
-pub(crate) fn hash3(seed: u64, ix: i64, iy: i64, iz: i64) -> u64 {
-    let mut h = seed
-        ^ (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ (iz as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+/// Per-axis odd multipliers of [`hash3`]: node `(ix, iy, iz)` hashes
+/// `seed ^ ix * KX ^ iy * KY ^ iz * KZ`, so the products of a cell's corners are one addition
+/// apart and each corner costs only the finaliser.
+const KX: u64 = 0x9E37_79B9_7F4A_7C15;
+const KY: u64 = 0xC2B2_AE3D_27D4_EB4F;
+const KZ: u64 = 0x1656_67B1_9E37_79F9;
+
+/// splitmix64 finaliser: spreads every input bit over all 64 output bits.
+#[inline(always)]
+fn finalize(mut h: u64) -> u64 {
     h ^= h >> 30;
     h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
     h ^= h >> 27;
@@ -19,24 +22,56 @@ pub(crate) fn hash3(seed: u64, ix: i64, iy: i64, iz: i64) -> u64 {
     h ^ (h >> 31)
 }
 
+/// Mixes lattice coordinates and a seed into 64 well-distributed bits (splitmix64 finaliser).
+#[inline]
+pub(crate) fn hash3(seed: u64, ix: i64, iy: i64, iz: i64) -> u64 {
+    finalize(
+        seed ^ (ix as u64).wrapping_mul(KX)
+            ^ (iy as u64).wrapping_mul(KY)
+            ^ (iz as u64).wrapping_mul(KZ),
+    )
+}
+
+/// `floor` without the libm call (without SSE4.1 `f64::floor` is a function call, and it runs
+/// three times per pixel): the node index and the fraction in [0, 1).
+#[inline(always)]
+fn floor_frac(x: f64) -> (i64, f32) {
+    let i = x as i64;
+    let i = i - (x < i as f64) as i64;
+    (i, (x - i as f64) as f32)
+}
+
+/// The 8 corner hashes of the cell containing `p` (lattice units), corner `c` at offset
+/// `(c & 1, c >> 1 & 1, c >> 2 & 1)`, and the fractions of `p` in the cell.
+#[inline(always)]
+fn cell_hashes(seed: u64, p: [f64; 3]) -> ([u64; 8], [f32; 3]) {
+    let (ix, fx) = floor_frac(p[0]);
+    let (iy, fy) = floor_frac(p[1]);
+    let (iz, fz) = floor_frac(p[2]);
+    let x = (ix as u64).wrapping_mul(KX);
+    let y = (iy as u64).wrapping_mul(KY);
+    let z = (iz as u64).wrapping_mul(KZ);
+    let xs = [x, x.wrapping_add(KX)];
+    let ys = [y, y.wrapping_add(KY)];
+    let zs = [z, z.wrapping_add(KZ)];
+    let hashes =
+        std::array::from_fn(|c| finalize(seed ^ xs[c & 1] ^ ys[(c >> 1) & 1] ^ zs[(c >> 2) & 1]));
+    (hashes, [fx, fy, fz])
+}
+
+/// Trilinear weight of each corner (same corner order as [`cell_hashes`]).
+#[inline(always)]
+fn corner_weights(w: [f32; 3]) -> [f32; 8] {
+    let wx = [1.0 - w[0], w[0]];
+    let wy = [1.0 - w[1], w[1]];
+    let wz = [1.0 - w[2], w[2]];
+    std::array::from_fn(|c| wx[c & 1] * wy[(c >> 1) & 1] * wz[(c >> 2) & 1])
+}
+
 /// Maps 32 bits to a uniform value in [-1, 1).
 #[inline]
 fn unit(bits: u32) -> f32 {
     (bits as f32) * (2.0 / 4_294_967_296.0) - 1.0
-}
-
-/// Trilinear weights and base node of a point given in lattice units.
-#[inline]
-fn cell(p: [f64; 3]) -> ([i64; 3], [f32; 3]) {
-    let f = [p[0].floor(), p[1].floor(), p[2].floor()];
-    (
-        [f[0] as i64, f[1] as i64, f[2] as i64],
-        [
-            (p[0] - f[0]) as f32,
-            (p[1] - f[1]) as f32,
-            (p[2] - f[2]) as f32,
-        ],
-    )
 }
 
 /// Two independent complex scatterer amplitudes `[re_a, im_a, re_b, im_b]` (two compounding
@@ -48,45 +83,35 @@ fn cell(p: [f64; 3]) -> ([i64; 3], [f32; 3]) {
 /// lattice spacing.
 #[inline]
 pub(crate) fn speckle_lattice(seed: u64, p: [f64; 3]) -> [f32; 4] {
-    let (n, w) = cell(p);
+    let (hashes, w) = cell_hashes(seed, p);
+    let weights = corner_weights(w);
+    // The node value is `bits * 2 / 65536 - 1`; the weights sum to 1, so the offset and scale
+    // apply once after the weighted sum of the raw 16-bit fields.
     let mut acc = [0.0f32; 4];
-    let mut weight2 = 0.0f32;
-    for corner in 0..8u32 {
-        let dx = (corner & 1) as i64;
-        let dy = ((corner >> 1) & 1) as i64;
-        let dz = ((corner >> 2) & 1) as i64;
-        let wx = if dx == 1 { w[0] } else { 1.0 - w[0] };
-        let wy = if dy == 1 { w[1] } else { 1.0 - w[1] };
-        let wz = if dz == 1 { w[2] } else { 1.0 - w[2] };
-        let h = hash3(seed, n[0] + dx, n[1] + dy, n[2] + dz);
-        let weight = wx * wy * wz;
-        weight2 += weight * weight;
-        for (k, a) in acc.iter_mut().enumerate() {
-            let bits = (h >> (16 * k)) as u16;
-            *a += weight * (bits as f32 * (2.0 / 65_536.0) - 1.0);
-        }
+    for (k, a) in acc.iter_mut().enumerate() {
+        *a = hashes
+            .iter()
+            .zip(&weights)
+            .map(|(h, w)| w * ((h >> (16 * k)) & 0xFFFF) as f32)
+            .sum();
     }
-    let norm = weight2.sqrt().recip();
-    acc.map(|a| a * norm)
+    // The sum of squared trilinear weights factorises over the axes.
+    let sq = |t: f32| t * t + (1.0 - t) * (1.0 - t);
+    let norm = (sq(w[0]) * sq(w[1]) * sq(w[2])).sqrt().recip();
+    acc.map(|a| (a * (2.0 / 65_536.0) - 1.0) * norm)
 }
 
 /// Smooth real value noise in [-1, 1]: uniform node values, smoothstep-interpolated so that
 /// texture bands have no lattice creases. `p` is in lattice units.
 #[inline]
 pub(crate) fn value_noise(seed: u64, p: [f64; 3]) -> f32 {
-    let (n, w) = cell(p);
-    let s = w.map(|t| t * t * (3.0 - 2.0 * t));
-    let mut v = 0.0f32;
-    for corner in 0..8u32 {
-        let dx = (corner & 1) as i64;
-        let dy = ((corner >> 1) & 1) as i64;
-        let dz = ((corner >> 2) & 1) as i64;
-        let wx = if dx == 1 { s[0] } else { 1.0 - s[0] };
-        let wy = if dy == 1 { s[1] } else { 1.0 - s[1] };
-        let wz = if dz == 1 { s[2] } else { 1.0 - s[2] };
-        v += wx * wy * wz * unit(hash3(seed, n[0] + dx, n[1] + dy, n[2] + dz) as u32);
-    }
-    v
+    let (hashes, w) = cell_hashes(seed, p);
+    let weights = corner_weights(w.map(|t| t * t * (3.0 - 2.0 * t)));
+    hashes
+        .iter()
+        .zip(&weights)
+        .map(|(&h, w)| w * unit(h as u32))
+        .sum()
 }
 
 #[cfg(test)]

@@ -305,6 +305,8 @@ pub struct RenderScratch {
     field: [Vec<f32>; 4],
     /// Intermediate of the separable blur (one component at a time).
     tmp: Vec<f32>,
+    /// One edge-padded scan line for the axial blur pass.
+    column: Vec<f32>,
     axial_kernel: Vec<f32>,
     lateral_kernel: Vec<f32>,
     /// Speckle-reduction kernel (unit sum), empty when off.
@@ -395,14 +397,18 @@ impl RenderScratch {
             let db = 2.0 * t.attenuation_db_cm_mhz as f64 * params.frequency_mhz * step_cm;
             10f64.powf(-db / 20.0) as f32
         });
+        let axial_kernel = psf_kernel(params.axial_resolution_mm / axial_px_mm);
+        let smoothing_kernel = smoothing_kernel(params.speckle_reduction_px);
+        let longest_axial = axial_kernel.len().max(smoothing_kernel.len());
         Ok(RenderScratch {
             probe: *probe,
             params: params.clone(),
             field: std::array::from_fn(|_| vec![0.0; pixels]),
             tmp: vec![0.0; pixels],
-            axial_kernel: psf_kernel(params.axial_resolution_mm / axial_px_mm),
+            column: vec![0.0; probe.height_px + longest_axial],
+            axial_kernel,
             lateral_kernel: psf_kernel(params.lateral_resolution_mm / probe.lateral_pixel_mm()),
-            smoothing_kernel: smoothing_kernel(params.speckle_reduction_px),
+            smoothing_kernel,
             tgc,
             echo: by_index.map(|t| t.echogenicity),
             transmission,
@@ -525,6 +531,7 @@ pub fn render(
         separable_blur(
             component,
             &mut scratch.tmp,
+            &mut scratch.column,
             (w, h),
             &scratch.axial_kernel,
             &scratch.lateral_kernel,
@@ -536,6 +543,7 @@ pub fn render(
         separable_blur(
             &mut scratch.field[0],
             &mut scratch.tmp,
+            &mut scratch.column,
             (w, h),
             kernel,
             kernel,
@@ -678,34 +686,32 @@ fn fill_field(
 
 /// Separable convolution of one column-major `(width, height)` component in place: `axial`
 /// along each (contiguous) column, then `lateral` across columns. Borders replicate the edge
-/// sample, so the image does not darken toward its edges.
+/// sample, so the image does not darken toward its edges. `column` holds one edge-padded
+/// column (at least `height + axial.len() - 1` samples).
+///
+/// Both passes run tap by tap over whole contiguous runs (`dst += weight * shifted src`), which
+/// the compiler vectorises; a per-output dot product would be a serial reduction instead.
 fn separable_blur(
     data: &mut [f32],
     tmp: &mut [f32],
+    column: &mut [f32],
     (w, h): (usize, usize),
     axial: &[f32],
     lateral: &[f32],
 ) {
-    let half = (axial.len() / 2) as isize;
+    let half = axial.len() / 2;
+    let padded = &mut column[..h + 2 * half];
     for col in 0..w {
         let src = &data[col * h..(col + 1) * h];
+        padded[..half].fill(src[0]);
+        padded[half..half + h].copy_from_slice(src);
+        padded[half + h..].fill(src[h - 1]);
         let dst = &mut tmp[col * h..(col + 1) * h];
-        for (row, d) in dst.iter_mut().enumerate() {
-            let start = row as isize - half;
-            *d = if start >= 0 && start as usize + axial.len() <= h {
-                // Interior: a plain dot product the compiler vectorises.
-                let window = &src[start as usize..start as usize + axial.len()];
-                window.iter().zip(axial).map(|(s, k)| s * k).sum()
-            } else {
-                axial
-                    .iter()
-                    .enumerate()
-                    .map(|(k, weight)| {
-                        let r = (start + k as isize).clamp(0, h as isize - 1) as usize;
-                        weight * src[r]
-                    })
-                    .sum()
-            };
+        dst.fill(0.0);
+        for (k, weight) in axial.iter().enumerate() {
+            for (d, s) in dst.iter_mut().zip(&padded[k..k + h]) {
+                *d += weight * s;
+            }
         }
     }
     let half = (lateral.len() / 2) as isize;
