@@ -5,17 +5,218 @@ use russ_infer::InferParams;
 use russ_vision::ConfidenceParams;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModelsSection {
     pub runtime: InferParams,
     /// The scan-line confidence map computed beside each segmentation.
     pub confidence: ConfidenceParams,
+    /// How the estimator service turns history windows into attention. Default `heuristic`.
+    pub estimator: EstimatorMode,
+    /// Manifest name of the estimator model for `estimator = "model"`. Unset (default): the
+    /// manifest's first estimator of `runtime.variant`.
+    pub estimator_model: Option<String>,
+    /// The non-learned estimator (`estimator = "heuristic"`, and the fallback of `model`).
+    pub heuristic: HeuristicParams,
+    /// Which network the segmenter service runs. Default `guided`.
+    pub segmenter: SegmenterMode,
+    /// Manifest name of the segmenter model. Unset (default): the manifest's first model of the
+    /// mode's role (segmenter, or unet_baseline for `baseline`) and `runtime.variant`.
+    pub segmenter_model: Option<String>,
+    /// Longest time the segmenter waits, after a frame arrived, for the attention map of the
+    /// same frame before it uses the newest one it has (counted as stale), ms. Default 10: the
+    /// estimator usually finishes within a few ms of the frame, and the wait is part of the
+    /// frame-to-command budget.
+    pub attention_wait_ms: u64,
+    /// How the segmenter picks the target vessel among the predicted components. Default
+    /// `attention`.
+    pub target: TargetRule,
 }
+
+/// Where the estimator's attention maps come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorMode {
+    /// The learned intention estimator (ONNX); falls back to `heuristic`, with a warning, when
+    /// the manifest has no such model or it cannot be loaded.
+    Model,
+    /// Dwell-time voting over the vessel instances of the mask history, weighted by the gaze
+    /// history, with hysteresis (no learning).
+    #[default]
+    Heuristic,
+}
+
+/// Which segmentation network the segmenter runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SegmenterMode {
+    /// The gaze-guided segmenter: image and attention heatmap.
+    #[default]
+    Guided,
+    /// The image-only U-Net, for comparison; attention is ignored.
+    Baseline,
+}
+
+/// How the target vessel is chosen among the connected components of the predicted mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetRule {
+    /// The component holding the most attention mass; the largest when the attention map is
+    /// empty (the segmenter was asked for every vessel).
+    #[default]
+    Attention,
+    /// The largest component.
+    Largest,
+}
+
+/// Parameters of the heuristic estimator. Pixel sizes are at the history resolution
+/// (`sizes.history_size`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HeuristicParams {
+    /// Newest frames of the window over which gaze dwell is accumulated, frames. Default 20
+    /// (0.67 s at 30 fps): long enough to ignore a glance, short enough to follow a switch.
+    pub dwell_frames: u32,
+    /// A candidate replaces the current target only when its dwell exceeds the target's by
+    /// this factor (hysteresis), ratio. Default 1.5.
+    pub switch_ratio: f64,
+    /// Smallest share of the dwell window's gaze mass a candidate needs to become the target,
+    /// fraction in [0, 1]. Default 0.2.
+    pub min_dwell_fraction: f64,
+    /// Gaze this far outside a vessel's bounding box still counts as dwell on it (gaze
+    /// heatmaps are wider than the lumen, and the tracker is offset by calibration), px.
+    /// Default 4 (2.5 mm at 64 px over 40 mm).
+    pub capture_margin_px: u32,
+    /// The previous target is recognised in the newest mask as the component whose centroid
+    /// lies within this distance of the previous one, px. Default 6.
+    pub track_radius_px: f64,
+    /// Side of the box blur that turns the target's mask into a heatmap, px at 256 px (scaled
+    /// to the history size like the gaze heatmap's kernel). Default 30: the paper's kernel, so
+    /// the map resembles the pseudo heatmaps the segmenter was trained with.
+    pub reference_kernel_px: u32,
+}
+
+impl Default for HeuristicParams {
+    fn default() -> Self {
+        HeuristicParams {
+            dwell_frames: 20,
+            switch_ratio: 1.5,
+            min_dwell_fraction: 0.2,
+            capture_margin_px: 4,
+            track_radius_px: 6.0,
+            reference_kernel_px: 30,
+        }
+    }
+}
+
+impl Validate for HeuristicParams {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(key(at, "dwell_frames"), self.dwell_frames, 1, 256);
+        p.range(key(at, "switch_ratio"), self.switch_ratio, 1.0, 100.0);
+        p.range(
+            key(at, "min_dwell_fraction"),
+            self.min_dwell_fraction,
+            0.0,
+            1.0,
+        );
+        p.range(key(at, "capture_margin_px"), self.capture_margin_px, 0, 64);
+        p.range(key(at, "track_radius_px"), self.track_radius_px, 0.0, 512.0);
+        p.range(
+            key(at, "reference_kernel_px"),
+            self.reference_kernel_px,
+            1,
+            256,
+        );
+    }
+}
+
+/// Longest accepted `attention_wait_ms`: beyond a frame period the wait only adds latency.
+const MAX_ATTENTION_WAIT_MS: u64 = 100;
 
 impl Validate for ModelsSection {
     fn validate(&self, at: &str, p: &mut Problems) {
         self.runtime.validate(&key(at, "runtime"), p);
         self.confidence.validate(&key(at, "confidence"), p);
+        self.heuristic.validate(&key(at, "heuristic"), p);
+        for (name, model) in [
+            ("estimator_model", &self.estimator_model),
+            ("segmenter_model", &self.segmenter_model),
+        ] {
+            if model.as_deref() == Some("") {
+                p.push(
+                    key(at, name),
+                    "\"\"",
+                    "a model name from the manifest, or the key left out",
+                );
+            }
+        }
+        p.range(
+            key(at, "attention_wait_ms"),
+            self.attention_wait_ms,
+            0,
+            MAX_ATTENTION_WAIT_MS,
+        );
+    }
+}
+
+impl Default for ModelsSection {
+    fn default() -> Self {
+        ModelsSection {
+            runtime: InferParams::default(),
+            confidence: ConfidenceParams::default(),
+            estimator: EstimatorMode::default(),
+            estimator_model: None,
+            heuristic: HeuristicParams::default(),
+            segmenter: SegmenterMode::default(),
+            segmenter_model: None,
+            attention_wait_ms: 10,
+            target: TargetRule::default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_heuristic() {
+        let section = ModelsSection::default();
+        let mut p = Problems::default();
+        section.validate("models", &mut p);
+        assert!(p.is_empty(), "{p:?}");
+        assert_eq!(section.estimator, EstimatorMode::Heuristic);
+        assert_eq!(section.segmenter, SegmenterMode::Guided);
+    }
+
+    #[test]
+    fn parses_modes_and_reports_bad_values_by_key() {
+        let section: ModelsSection = toml::from_str(
+            "estimator = \"model\"\nsegmenter = \"baseline\"\ntarget = \"largest\"\n\
+             segmenter_model = \"\"\nattention_wait_ms = 500\n\
+             [heuristic]\nswitch_ratio = 0.5\ndwell_frames = 0",
+        )
+        .unwrap();
+        assert_eq!(section.estimator, EstimatorMode::Model);
+        assert_eq!(section.segmenter, SegmenterMode::Baseline);
+        assert_eq!(section.target, TargetRule::Largest);
+        let mut p = Problems::default();
+        section.validate("models", &mut p);
+        let keys: Vec<&str> = p.0.iter().map(|p| p.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "models.heuristic.dwell_frames",
+                "models.heuristic.switch_ratio",
+                "models.segmenter_model",
+                "models.attention_wait_ms"
+            ]
+        );
+    }
+
+    #[test]
+    fn unknown_modes_and_keys_are_rejected() {
+        assert!(toml::from_str::<ModelsSection>("estimator = \"oracle\"").is_err());
+        assert!(toml::from_str::<ModelsSection>("[heuristic]\ndwell = 3").is_err());
     }
 }
