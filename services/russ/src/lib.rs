@@ -1,4 +1,5 @@
 //! The library behind the `russ` command: the supervisor and its status file.
 
+pub mod sim_cmd;
 pub mod status;
 pub mod supervisor;

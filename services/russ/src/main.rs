@@ -48,6 +48,12 @@ enum Cmd {
         #[arg(long, default_value_t = 1500)]
         listen_ms: u64,
     },
+    /// Simulator tools (`russ sim compare`).
+    #[command(subcommand)]
+    Sim(russ::sim_cmd::SimCmd),
+    /// Datasets (`russ dataset sim`).
+    #[command(subcommand)]
+    Dataset(russ::sim_cmd::DatasetCmd),
 }
 
 fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), String> {
@@ -66,6 +72,8 @@ fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), Stri
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
+        Cmd::Dataset(cmd) => russ::sim_cmd::run_dataset(cmd),
         Cmd::Check { config } => {
             let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
             println!("{}: ok ({} services)", config.display(), cfg.services.len());
