@@ -48,6 +48,8 @@ enum Cmd {
         #[arg(long, default_value_t = 1500)]
         listen_ms: u64,
     },
+    /// Drive the controller's scan (`russ scan start|stop|status`).
+    Scan(russ::scan::ScanArgs),
     /// Simulator tools (`russ sim compare`).
     #[command(subcommand)]
     Sim(russ::sim_cmd::SimCmd),
@@ -72,6 +74,9 @@ fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), Stri
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Cmd::Scan(args) => {
+            load(args.config.clone()).and_then(|(_, _, d)| russ::scan::run(&args, &d))
+        }
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
         Cmd::Dataset(cmd) => russ::sim_cmd::run_dataset(cmd),
         Cmd::Check { config } => {

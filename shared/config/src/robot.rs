@@ -1,10 +1,12 @@
-//! `[robot]`: the FRI link, the iiwa's tool and IK, control laws and guards.
+//! `[robot]`: the FRI link, the iiwa's tool and IK, control laws and guards, the controller
+//! service and the simulated robot.
 
 use russ_core::validate::{Problems, Validate, key};
 use russ_robot::control::ControlParams;
-use russ_robot::kinematics::{IkParams, ToolParams};
+use russ_robot::kinematics::{IkParams, JOINT_POSITION_LIMITS_RAD, ToolParams};
 use russ_robot::session::RobotSessionParams;
 use serde::Deserialize;
+use std::net::SocketAddr;
 
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -14,6 +16,12 @@ pub struct RobotSection {
     pub control: ControlParams,
     /// The simulated robot's FRI session behaviour (robot-sim only).
     pub session: RobotSessionParams,
+    /// UDP addresses of both ends of the FRI link.
+    pub link: FriLinkParams,
+    /// The controller service (`russ-controller`).
+    pub controller: ControllerServiceParams,
+    /// The simulated arm (`russ-robot-sim`).
+    pub sim: RobotSimParams,
 }
 
 impl Validate for RobotSection {
@@ -22,5 +30,189 @@ impl Validate for RobotSection {
         self.ik.validate(&key(at, "ik"), p);
         self.control.validate(&key(at, "control"), p);
         self.session.validate(&key(at, "session"), p);
+        self.link.validate(&key(at, "link"), p);
+        self.controller.validate(&key(at, "controller"), p);
+        self.sim.validate(&key(at, "sim"), p);
+    }
+}
+
+/// Both ends of the FRI link (UDP). The robot sends monitoring messages to the client's
+/// address; the client replies to whoever sent the last one (DESIGN.md section 5).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FriLinkParams {
+    /// Address the FRI client (the controller) binds, `ip:port` (KUKA's port is 30200).
+    pub controller_address: String,
+    /// Address the simulated robot binds, `ip:port` (robot-sim only; a real robot is
+    /// configured on its own controller).
+    pub robot_sim_address: String,
+    /// Longest the controller waits for a monitoring message before it checks for shutdown
+    /// and counts a receive timeout, ms.
+    pub receive_timeout_ms: u64,
+}
+
+impl Default for FriLinkParams {
+    fn default() -> Self {
+        FriLinkParams {
+            controller_address: "127.0.0.1:30200".into(),
+            robot_sim_address: "127.0.0.1:30201".into(),
+            receive_timeout_ms: 50,
+        }
+    }
+}
+
+impl FriLinkParams {
+    /// The controller's address; valid after validation.
+    pub fn controller_socket(&self) -> Result<SocketAddr, std::net::AddrParseError> {
+        self.controller_address.parse()
+    }
+
+    /// robot-sim's address; valid after validation.
+    pub fn robot_sim_socket(&self) -> Result<SocketAddr, std::net::AddrParseError> {
+        self.robot_sim_address.parse()
+    }
+}
+
+impl Validate for FriLinkParams {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        for (name, value) in [
+            ("controller_address", &self.controller_address),
+            ("robot_sim_address", &self.robot_sim_address),
+        ] {
+            if value.parse::<SocketAddr>().is_err() {
+                p.push(key(at, name), format!("{value:?}"), "an `ip:port` address");
+            }
+        }
+        if self.controller_address == self.robot_sim_address {
+            p.push(
+                key(at, "robot_sim_address"),
+                format!("{:?}", self.robot_sim_address),
+                "an address other than controller_address",
+            );
+        }
+        p.range(
+            key(at, "receive_timeout_ms"),
+            self.receive_timeout_ms,
+            1,
+            1000,
+        );
+    }
+}
+
+/// The controller service around the library controller.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerServiceParams {
+    /// Start a scan as soon as the robot is commandable, without `russ scan start`.
+    pub autostart_scan: bool,
+    /// SCHED_FIFO priority of the 1 kHz thread (1-99); 0 leaves the scheduler alone.
+    pub realtime_priority: i32,
+    /// Lock all memory (mlockall) so the 1 kHz thread never takes a page fault.
+    pub lock_memory: bool,
+    /// Entries of the queue from the 1 kHz thread to the telemetry thread; when it is full
+    /// the newest entry is dropped and counted, the loop never waits.
+    pub telemetry_queue_len: usize,
+}
+
+impl Default for ControllerServiceParams {
+    fn default() -> Self {
+        ControllerServiceParams {
+            autostart_scan: false,
+            realtime_priority: 80,
+            lock_memory: true,
+            telemetry_queue_len: 512,
+        }
+    }
+}
+
+impl Validate for ControllerServiceParams {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(key(at, "realtime_priority"), self.realtime_priority, 0, 99);
+        p.range(
+            key(at, "telemetry_queue_len"),
+            self.telemetry_queue_len,
+            16,
+            65_536,
+        );
+    }
+}
+
+/// The simulated position-controlled arm and where the phantom lies.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotSimParams {
+    /// Joint positions the arm starts at, rad. The default holds the probe pointing straight
+    /// down, 10 mm above the phantom's skin crest.
+    pub home_joint_rad: [f64; 7],
+    /// Origin of the phantom frame in the robot base frame, m.
+    pub phantom_position_m: [f64; 3],
+    /// Orientation of the phantom frame in the base frame, roll, pitch, yaw (about x, y, z), rad.
+    pub phantom_rotation_rpy_rad: [f64; 3],
+    /// Time constant of each joint's position loop (critically damped second order), s.
+    pub joint_time_constant_s: f64,
+    /// A command step above this fraction of a joint's velocity limit times the send period
+    /// triggers a safety stop (the real robot refuses such jumps).
+    pub max_command_speed_fraction: f64,
+}
+
+impl Default for RobotSimParams {
+    fn default() -> Self {
+        RobotSimParams {
+            home_joint_rad: DEFAULT_HOME_JOINT_RAD,
+            phantom_position_m: DEFAULT_PHANTOM_POSITION_M,
+            phantom_rotation_rpy_rad: [0.0, 0.0, 0.0],
+            joint_time_constant_s: 0.015,
+            max_command_speed_fraction: 1.0,
+        }
+    }
+}
+
+/// Home pose: elbow up, flange (and probe) pointing straight down, the tip 0.546 m in front of
+/// the base at 0.210 m height with the default tool (q2 = 30 deg, q4 = -90 deg, q6 = 60 deg).
+pub const DEFAULT_HOME_JOINT_RAD: [f64; 7] = [
+    0.0,
+    std::f64::consts::FRAC_PI_6,
+    0.0,
+    -std::f64::consts::FRAC_PI_2,
+    0.0,
+    std::f64::consts::FRAC_PI_3,
+    0.0,
+];
+
+/// The phantom's origin (skin crest at its elbow end) sits so that the probe tip of the home
+/// pose is 10 mm above the skin crest 40 mm along the arm, probe x against phantom x and probe
+/// y along the arm (the phantom's upright probe pose).
+pub const DEFAULT_PHANTOM_POSITION_M: [f64; 3] = [0.5464, -0.04, 0.2006];
+
+impl Validate for RobotSimParams {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        for (i, &q) in self.home_joint_rad.iter().enumerate() {
+            let limit = JOINT_POSITION_LIMITS_RAD[i];
+            p.range(key(at, &format!("home_joint_rad[{i}]")), q, -limit, limit);
+        }
+        for (i, &v) in self.phantom_position_m.iter().enumerate() {
+            p.range(key(at, &format!("phantom_position_m[{i}]")), v, -1.5, 1.5);
+        }
+        let pi = std::f64::consts::PI;
+        for (i, &v) in self.phantom_rotation_rpy_rad.iter().enumerate() {
+            p.range(
+                key(at, &format!("phantom_rotation_rpy_rad[{i}]")),
+                v,
+                -pi,
+                pi,
+            );
+        }
+        p.range(
+            key(at, "joint_time_constant_s"),
+            self.joint_time_constant_s,
+            0.002,
+            0.5,
+        );
+        p.range(
+            key(at, "max_command_speed_fraction"),
+            self.max_command_speed_fraction,
+            0.1,
+            2.0,
+        );
     }
 }

@@ -64,6 +64,39 @@ pub enum ScanPhase {
     Done,
 }
 
+impl ScanPhase {
+    /// Every phase, in the order of [`ScanPhase::code`].
+    pub const ALL: [ScanPhase; 6] = [
+        ScanPhase::Idle,
+        ScanPhase::Approach,
+        ScanPhase::Contact,
+        ScanPhase::Scan,
+        ScanPhase::Retract,
+        ScanPhase::Done,
+    ];
+
+    /// The phase as a byte for messages (`RobotState::scan_state`).
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The phase of a [`ScanPhase::code`]; `None` for an unknown byte.
+    pub fn from_code(code: u8) -> Option<ScanPhase> {
+        ScanPhase::ALL.get(usize::from(code)).copied()
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ScanPhase::Idle => "idle",
+            ScanPhase::Approach => "approach",
+            ScanPhase::Contact => "contact",
+            ScanPhase::Scan => "scan",
+            ScanPhase::Retract => "retract",
+            ScanPhase::Done => "done",
+        }
+    }
+}
+
 /// Why a controller step produced no command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum ControlError {
@@ -172,6 +205,14 @@ impl Controller {
         self.enter_retract();
     }
 
+    /// After a finished scan ([`ScanPhase::Done`]), back to Idle so that [`Controller::start`]
+    /// begins a new one; ignored in other phases.
+    pub fn reset(&mut self) {
+        if self.phase == ScanPhase::Done {
+            self.phase = ScanPhase::Idle;
+        }
+    }
+
     pub fn phase(&self) -> ScanPhase {
         self.phase
     }
@@ -183,6 +224,11 @@ impl Controller {
     /// Contact force along probe z estimated in the last step, N (positive: pressing).
     pub fn contact_force_n(&self) -> f64 {
         self.contact_force_n
+    }
+
+    /// The force set point of this cycle (ramped during contact), N.
+    pub fn force_setpoint_n(&self) -> f64 {
+        self.setpoint_n
     }
 
     /// The Cartesian probe target, base frame.

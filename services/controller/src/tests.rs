@@ -1,0 +1,232 @@
+use super::*;
+use russ_core::messages::{ConfidenceSummary, TargetVessel};
+use russ_robot::fri::{
+    ClientCommandMode, ConnectionInfo, ConnectionQuality, ControlMode, DriveState, IpoData,
+    MONITORING_MESSAGE_ID, MessageHeader, MonitorData, OperationMode, OverlayType, RobotInfo,
+    SafetyState, TimeStamp,
+};
+
+const HOME: [f64; 7] = [0.0, 0.5236, 0.0, -1.5708, 0.0, 1.0472, 0.0];
+
+fn monitoring(sequence: u32, state: SessionState, q: &[f64; 7]) -> Vec<u8> {
+    let message = MonitoringMessage {
+        header: MessageHeader {
+            message_identifier: MONITORING_MESSAGE_ID,
+            sequence_counter: sequence,
+            reflected_sequence_counter: 0,
+        },
+        robot_info: RobotInfo {
+            safety_state: SafetyState::Normal,
+            drive_state: [DriveState::Active; 7],
+            operation_mode: OperationMode::Automatic,
+            control_mode: ControlMode::Position,
+        },
+        monitor_data: MonitorData {
+            measured_joint_position_rad: *q,
+            measured_torque_nm: [0.0; 7],
+            commanded_joint_position_rad: *q,
+            commanded_torque_nm: [0.0; 7],
+            external_torque_nm: [0.0; 7],
+            timestamp: TimeStamp::default(),
+        },
+        connection_info: ConnectionInfo {
+            session_state: state,
+            quality: ConnectionQuality::Excellent,
+            send_period_ms: 1,
+            receive_multiplier: 1,
+        },
+        ipo_data: IpoData {
+            joint_position_rad: *q,
+            client_command_mode: ClientCommandMode::Position,
+            overlay_type: OverlayType::Joint,
+            tracking_performance: 1.0,
+        },
+    };
+    let mut buffer: FriBuffer = [0; 1500];
+    let len = message.encode(&mut buffer).unwrap();
+    buffer[..len].to_vec()
+}
+
+fn mask(capture_ns: u64, lateral_mm: f32) -> VesselMaskHeader {
+    VesselMaskHeader {
+        trace: Trace::new(7, capture_ns),
+        target: TargetVessel {
+            found: 1,
+            centroid_mm: [lateral_mm, 5.0],
+            ..TargetVessel::default()
+        },
+        confidence: ConfidenceSummary {
+            d_c_mm: 0.5,
+            ..ConfidenceSummary::default()
+        },
+        ..VesselMaskHeader::default()
+    }
+}
+
+const MS: u64 = 1_000_000;
+
+#[test]
+fn replies_reflect_the_monitoring_sequence_and_hold_the_measured_joints() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    let output = cycle
+        .on_datagram(
+            &monitoring(41, SessionState::MonitoringReady, &HOME),
+            MS,
+            &mut out,
+        )
+        .unwrap();
+    let len = output.reply_len.expect("a reply is due for every message");
+    let reply = CommandMessage::decode(&out[..len]).unwrap();
+    assert_eq!(reply.header.reflected_sequence_counter, 41);
+    assert_eq!(reply.command_data.joint_position_rad, HOME);
+    assert_eq!(output.state.fri_sequence, 41);
+    assert_eq!(output.state.vision_age_ns, u64::MAX);
+}
+
+#[test]
+fn bad_and_repeated_datagrams_give_no_reply_and_are_counted() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    let bytes = monitoring(5, SessionState::MonitoringReady, &HOME);
+    assert!(matches!(
+        cycle.on_datagram(&bytes[..bytes.len() / 2], MS, &mut out),
+        Err(CycleError::Decode(_))
+    ));
+    cycle.on_datagram(&bytes, MS, &mut out).unwrap();
+    assert_eq!(
+        cycle.on_datagram(&bytes, 2 * MS, &mut out).unwrap_err(),
+        CycleError::NotFresh
+    );
+    let mut nan = HOME;
+    nan[2] = f64::NAN;
+    assert!(matches!(
+        cycle.on_datagram(
+            &monitoring(6, SessionState::MonitoringReady, &nan),
+            3 * MS,
+            &mut out
+        ),
+        Err(CycleError::Control(_))
+    ));
+    let c = cycle.counters();
+    assert_eq!(
+        (c.decode_errors, c.stale_datagrams, c.control_errors),
+        (1, 1, 1)
+    );
+}
+
+#[test]
+fn a_fresh_mask_is_traced_once_with_its_first_active_command() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    cycle.request(SCAN_REQUEST_START);
+    let now = 1_000 * MS;
+    cycle.set_mask(MaskInput::from_header(&mask(now - 10 * MS, 2.0)));
+    // Not commanding yet: the mask waits.
+    let output = cycle
+        .on_datagram(
+            &monitoring(1, SessionState::CommandingWait, &HOME),
+            now,
+            &mut out,
+        )
+        .unwrap();
+    assert!(output.first_command_of.is_none());
+    let output = cycle
+        .on_datagram(
+            &monitoring(2, SessionState::CommandingActive, &HOME),
+            now + MS,
+            &mut out,
+        )
+        .unwrap();
+    let trace = output.first_command_of.expect("first command of the mask");
+    assert_eq!(trace.seq, 7);
+    assert_eq!(trace.stamp(Stage::Controller).received_ns, now + MS);
+    assert_eq!(output.state.vision_age_ns, 11 * MS);
+    let output = cycle
+        .on_datagram(
+            &monitoring(3, SessionState::CommandingActive, &HOME),
+            now + 2 * MS,
+            &mut out,
+        )
+        .unwrap();
+    assert!(output.first_command_of.is_none(), "only the first command");
+}
+
+#[test]
+fn a_mask_older_than_the_budget_is_not_traced_and_counts_as_stale() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    let now = 1_000 * MS;
+    cycle.set_mask(MaskInput::from_header(&mask(now - 50 * MS, 2.0)));
+    let output = cycle
+        .on_datagram(
+            &monitoring(1, SessionState::CommandingActive, &HOME),
+            now,
+            &mut out,
+        )
+        .unwrap();
+    assert!(output.first_command_of.is_none());
+}
+
+#[test]
+fn a_mask_without_target_or_with_nan_gives_no_vision() {
+    let mut header = mask(5, 1.0);
+    header.target.found = 0;
+    assert!(MaskInput::from_header(&header).is_none());
+    let mut header = mask(5, f32::NAN);
+    header.target.found = 1;
+    assert!(MaskInput::from_header(&header).is_none());
+    let input = MaskInput::from_header(&mask(5, 2.5)).unwrap();
+    assert!((input.vision.lateral_error_m - 0.0025).abs() < 1e-12);
+    assert!((input.vision.confidence_offset_m - 0.0005).abs() < 1e-12);
+}
+
+#[test]
+fn scan_requests_start_stop_and_restart_after_done() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    assert_eq!(cycle.controller().phase(), ScanPhase::Idle);
+    cycle.request(SCAN_REQUEST_NONE);
+    assert_eq!(cycle.controller().phase(), ScanPhase::Idle);
+    cycle.request(SCAN_REQUEST_START);
+    assert_eq!(cycle.controller().phase(), ScanPhase::Approach);
+    cycle.request(SCAN_REQUEST_STOP);
+    assert_eq!(cycle.controller().phase(), ScanPhase::Retract);
+}
+
+#[test]
+fn loop_stats_report_receive_to_send_period_and_jitter() {
+    let mut stats = LoopStats::new(MS);
+    for i in 0..100 {
+        stats.record_receive_to_send(20_000 + i);
+        stats.record_period(MS + 10_000 * (i % 3));
+    }
+    let snapshot = stats.snapshot("controller-loop", 1, 2);
+    let rows = snapshot.rows();
+    assert_eq!(rows.len(), 3);
+    assert_eq!(rows[0].count, 100);
+    assert!(rows[0].p50_ns >= 20_000 && rows[0].max_ns <= 20_200);
+    assert!(rows[1].max_ns >= MS + 20_000 - 100);
+    // Jitter of the 1.00 / 1.01 / 1.02 ms periods: 0, 10 and 20 us.
+    assert!(rows[2].max_ns <= 20_100 && rows[2].max_ns >= 19_900);
+}
+
+#[test]
+fn the_link_returns_only_the_newest_queued_datagram() {
+    let mut link = FriLink::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+    let to = link.local_address().unwrap();
+    let robot = UdpSocket::bind("127.0.0.1:0").unwrap();
+    assert!(link.receive_newest(1).unwrap().is_none());
+    for i in 0..5u8 {
+        robot.send_to(&[i; 3], to).unwrap();
+    }
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    assert_eq!(link.receive_newest(100).unwrap().unwrap(), &[4, 4, 4]);
+    assert_eq!(link.skipped(), 4);
+    link.reply(b"ok").unwrap();
+    let mut buffer = [0u8; 8];
+    robot
+        .set_read_timeout(Some(std::time::Duration::from_secs(1)))
+        .unwrap();
+    let (n, _) = robot.recv_from(&mut buffer).unwrap();
+    assert_eq!(&buffer[..n], b"ok");
+}

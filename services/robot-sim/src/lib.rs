@@ -1,0 +1,585 @@
+//! The simulated robot behind `russ-robot-sim`: the robot side of an FRI session, a
+//! position-controlled LBR iiwa 7 R800 and the probe's contact with the arm phantom.
+//!
+//! [`RobotSim`] is pure logic with time passed in; the binary only moves bytes between it and
+//! a UDP socket and publishes [`ProbeTruth`]. Each send period the simulator
+//!
+//! 1. advances every joint's position loop (critically damped second order toward the
+//!    commanded position, speed limited by the joint velocity limit);
+//! 2. evaluates the contact of the probe face with the phantom (`russ_sim::ContactModel`) at
+//!    the probe tip pose (forward kinematics + tool, phantom placed in the base frame by
+//!    config) and turns the wrench into external joint torques `tau = J^T w`;
+//! 3. ticks its [`RobotSession`] and fills a monitoring message.
+//!
+//! A command is applied only when the session says so (COMMANDING_ACTIVE, reply on time). A
+//! command that leaves a joint's position range, or steps faster than its velocity limit,
+//! triggers a latched safety stop: the arm brakes where it is, the drives go off and the
+//! session closes, as on the real robot, which then needs an operator to acknowledge.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
+use russ_config::SystemConfig;
+use russ_core::messages::{Pose, ProbeTruth};
+use russ_robot::fri::{
+    ClientCommandMode, CommandMessage, ControlMode, DriveState, FriError, IpoData, MonitorData,
+    MonitoringMessage, NUM_JOINTS, OperationMode, OverlayType, RobotInfo, SafetyState,
+    SessionState, TimeStamp,
+};
+use russ_robot::kinematics::{
+    JOINT_POSITION_LIMITS_RAD, JOINT_VELOCITY_LIMITS_RAD_S, JointArray, Kinematics,
+};
+use russ_robot::session::{RobotCounters, RobotSession, SessionChange};
+use russ_sim::{ContactModel, ContactState, Phantom, SimError, Twist};
+
+/// Why the simulator could not be built from the config.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotSimError {
+    #[error("robot-sim: the phantom or contact model in [sim] is invalid: {0}")]
+    Sim(#[from] SimError),
+}
+
+/// Why the arm went to a safety stop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopReason {
+    /// A commanded joint position outside the joint's range, rad.
+    PositionLimit { joint: usize, command_rad: f64 },
+    /// A command step faster than the allowed fraction of the joint's velocity limit.
+    VelocityLimit {
+        joint: usize,
+        step_rad: f64,
+        allowed_rad: f64,
+    },
+    /// A command with a non-finite joint value.
+    NonFinite { joint: usize },
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            StopReason::PositionLimit { joint, command_rad } => write!(
+                f,
+                "joint {} commanded to {:.4} rad, beyond its limit of {:.4} rad",
+                joint + 1,
+                command_rad,
+                JOINT_POSITION_LIMITS_RAD[joint]
+            ),
+            StopReason::VelocityLimit {
+                joint,
+                step_rad,
+                allowed_rad,
+            } => write!(
+                f,
+                "joint {} command stepped {:.5} rad in one cycle, more than the {:.5} rad its velocity limit allows",
+                joint + 1,
+                step_rad,
+                allowed_rad
+            ),
+            StopReason::NonFinite { joint } => {
+                write!(f, "joint {} command is not a finite number", joint + 1)
+            }
+        }
+    }
+}
+
+/// What happened to one received command datagram.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CommandOutcome {
+    /// The arm follows the new command.
+    Applied,
+    /// Valid, but not applied (session not active, or the reply was late or unexpected).
+    Ignored,
+    /// The command broke a limit: the arm stopped.
+    SafetyStop(StopReason),
+}
+
+/// Largest command step seen, relative to the velocity limit.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepRecord {
+    /// Largest `|step| / (v_max dt)` over joints and applied commands (1.0 = at the limit).
+    pub ratio: f64,
+    /// The step of that joint, rad.
+    pub step_rad: f64,
+    /// The joint (0-based).
+    pub joint: usize,
+}
+
+/// A position-controlled joint set: each joint follows its command through a critically
+/// damped second-order loop with time constant `tau`, its speed capped at the joint's limit.
+#[derive(Debug, Clone)]
+pub struct ArmDynamics {
+    position_rad: JointArray,
+    velocity_rad_s: JointArray,
+    command_rad: JointArray,
+    natural_frequency_rad_s: f64,
+}
+
+impl ArmDynamics {
+    /// At rest at `home`, holding it.
+    pub fn new(home: &JointArray, time_constant_s: f64) -> Self {
+        ArmDynamics {
+            position_rad: *home,
+            velocity_rad_s: [0.0; NUM_JOINTS],
+            command_rad: *home,
+            natural_frequency_rad_s: 1.0 / time_constant_s,
+        }
+    }
+
+    pub fn position_rad(&self) -> &JointArray {
+        &self.position_rad
+    }
+
+    pub fn velocity_rad_s(&self) -> &JointArray {
+        &self.velocity_rad_s
+    }
+
+    pub fn command_rad(&self) -> &JointArray {
+        &self.command_rad
+    }
+
+    pub fn set_command(&mut self, command: &JointArray) {
+        self.command_rad = *command;
+    }
+
+    /// Brakes: stops where the arm is now and holds that position.
+    pub fn brake(&mut self) {
+        self.velocity_rad_s = [0.0; NUM_JOINTS];
+        self.command_rad = self.position_rad;
+    }
+
+    /// Advances by `dt_s` (semi-implicit Euler, sub-stepped to stay well inside the
+    /// stability bound of the loop's natural frequency).
+    pub fn advance(&mut self, dt_s: f64) {
+        let w = self.natural_frequency_rad_s;
+        let substeps = ((dt_s * w / 0.05).ceil() as usize).max(1);
+        let h = dt_s / substeps as f64;
+        for _ in 0..substeps {
+            for i in 0..NUM_JOINTS {
+                let error = self.command_rad[i] - self.position_rad[i];
+                let accel = w * w * error - 2.0 * w * self.velocity_rad_s[i];
+                let v_max = JOINT_VELOCITY_LIMITS_RAD_S[i];
+                self.velocity_rad_s[i] = (self.velocity_rad_s[i] + accel * h).clamp(-v_max, v_max);
+                let limit = JOINT_POSITION_LIMITS_RAD[i];
+                let next = self.position_rad[i] + self.velocity_rad_s[i] * h;
+                if next.abs() > limit {
+                    self.velocity_rad_s[i] = 0.0;
+                }
+                self.position_rad[i] = next.clamp(-limit, limit);
+            }
+        }
+    }
+}
+
+/// The simulated robot: session, arm and contact.
+pub struct RobotSim {
+    session: RobotSession,
+    arm: ArmDynamics,
+    kinematics: Kinematics,
+    contact_model: ContactModel,
+    phantom: Phantom,
+    /// Phantom frame -> robot base frame.
+    phantom_in_base: Isometry3<f64>,
+    period_s: f64,
+    max_command_speed_fraction: f64,
+    safety: SafetyState,
+    stop_reason: Option<StopReason>,
+    external_torque_nm: JointArray,
+    contact: ContactState,
+    /// Probe tip pose in the phantom frame, as of the last period.
+    tip_in_phantom: Isometry3<f64>,
+    max_step: StepRecord,
+    applied_commands: u64,
+}
+
+/// Converts a pose given as position and roll-pitch-yaw into an isometry.
+pub fn pose_from_rpy(position_m: &[f64; 3], rpy_rad: &[f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(position_m[0], position_m[1], position_m[2]),
+        UnitQuaternion::from_euler_angles(rpy_rad[0], rpy_rad[1], rpy_rad[2]),
+    )
+}
+
+impl RobotSim {
+    /// The simulator of `config` (`[robot]` and `[sim]`), arm at home, session open and the
+    /// robot program asking for commanding.
+    pub fn new(config: &SystemConfig) -> Result<Self, RobotSimError> {
+        let robot = &config.robot;
+        let phantom = Phantom::new(&config.sim.phantom)?;
+        let contact_model = ContactModel::new(&config.sim.probe, &config.sim.contact)?;
+        let mut session = RobotSession::new(robot.session.clone());
+        session.open();
+        session.request_commanding(true);
+        let mut sim = RobotSim {
+            session,
+            arm: ArmDynamics::new(&robot.sim.home_joint_rad, robot.sim.joint_time_constant_s),
+            // The controller's tool: both sides must agree where the probe tip is.
+            kinematics: Kinematics::new(&robot.control.tool),
+            contact_model,
+            phantom,
+            phantom_in_base: pose_from_rpy(
+                &robot.sim.phantom_position_m,
+                &robot.sim.phantom_rotation_rpy_rad,
+            ),
+            period_s: f64::from(robot.session.send_period_ms) * 1e-3,
+            max_command_speed_fraction: robot.sim.max_command_speed_fraction,
+            safety: SafetyState::Normal,
+            stop_reason: None,
+            external_torque_nm: [0.0; NUM_JOINTS],
+            contact: ContactState::default(),
+            tip_in_phantom: Isometry3::identity(),
+            max_step: StepRecord::default(),
+            applied_commands: 0,
+        };
+        sim.update_contact();
+        Ok(sim)
+    }
+
+    /// The send period, s.
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    /// One send period at `now_ns`: advances the arm, updates the contact and returns the
+    /// monitoring message to send, with the session change it brought, if any.
+    pub fn tick(&mut self, now_ns: u64) -> (MonitoringMessage, Option<SessionChange>) {
+        self.arm.advance(self.period_s);
+        self.update_contact();
+        let tick = self.session.tick(now_ns);
+        let drive = if self.safety == SafetyState::Normal {
+            DriveState::Active
+        } else {
+            DriveState::Off
+        };
+        let commanded = *self.arm.command_rad();
+        let message = MonitoringMessage {
+            header: tick.header,
+            robot_info: RobotInfo {
+                safety_state: self.safety,
+                drive_state: [drive; NUM_JOINTS],
+                operation_mode: OperationMode::Automatic,
+                control_mode: ControlMode::Position,
+            },
+            monitor_data: MonitorData {
+                measured_joint_position_rad: *self.arm.position_rad(),
+                // No gravity or inertia model: the only torque the joints feel is the
+                // contact's.
+                measured_torque_nm: self.external_torque_nm,
+                commanded_joint_position_rad: commanded,
+                commanded_torque_nm: [0.0; NUM_JOINTS],
+                external_torque_nm: self.external_torque_nm,
+                timestamp: TimeStamp {
+                    sec: (now_ns / 1_000_000_000) as u32,
+                    nanosec: (now_ns % 1_000_000_000) as u32,
+                },
+            },
+            connection_info: tick.connection_info,
+            ipo_data: IpoData {
+                joint_position_rad: commanded,
+                client_command_mode: ClientCommandMode::Position,
+                overlay_type: OverlayType::Joint,
+                tracking_performance: 1.0,
+            },
+        };
+        (message, tick.session_change)
+    }
+
+    /// Takes one received datagram at `now_ns`. Malformed bytes are an error (counted by the
+    /// caller); a command that breaks a limit stops the arm.
+    pub fn on_datagram(
+        &mut self,
+        bytes: &[u8],
+        now_ns: u64,
+    ) -> Result<(CommandOutcome, Option<SessionChange>), FriError> {
+        let command = CommandMessage::decode(bytes)?;
+        let verdict = self.session.on_command(&command.header, now_ns);
+        if !verdict.apply || self.safety != SafetyState::Normal {
+            return Ok((CommandOutcome::Ignored, verdict.session_change));
+        }
+        let target = &command.command_data.joint_position_rad;
+        match self.check_command(target) {
+            Ok(()) => {
+                self.arm.set_command(target);
+                self.applied_commands += 1;
+                Ok((CommandOutcome::Applied, verdict.session_change))
+            }
+            Err(reason) => {
+                let before = self.session.state();
+                self.safety_stop(reason);
+                let change = SessionChange {
+                    from: before,
+                    to: self.session.state(),
+                };
+                Ok((CommandOutcome::SafetyStop(reason), Some(change)))
+            }
+        }
+    }
+
+    /// Checks a command against the position limits and the per-cycle step allowed by the
+    /// velocity limits, and records the largest step.
+    fn check_command(&mut self, target: &JointArray) -> Result<(), StopReason> {
+        let previous = self.arm.command_rad();
+        let mut worst = StepRecord::default();
+        for joint in 0..NUM_JOINTS {
+            let command_rad = target[joint];
+            if !command_rad.is_finite() {
+                return Err(StopReason::NonFinite { joint });
+            }
+            if command_rad.abs() > JOINT_POSITION_LIMITS_RAD[joint] {
+                return Err(StopReason::PositionLimit { joint, command_rad });
+            }
+            let step_rad = (command_rad - previous[joint]).abs();
+            let ratio = step_rad / (JOINT_VELOCITY_LIMITS_RAD_S[joint] * self.period_s);
+            if ratio > worst.ratio {
+                worst = StepRecord {
+                    ratio,
+                    step_rad,
+                    joint,
+                };
+            }
+        }
+        if worst.ratio > self.max_step.ratio {
+            self.max_step = worst;
+        }
+        if worst.ratio > self.max_command_speed_fraction {
+            let allowed_rad = JOINT_VELOCITY_LIMITS_RAD_S[worst.joint]
+                * self.period_s
+                * self.max_command_speed_fraction;
+            return Err(StopReason::VelocityLimit {
+                joint: worst.joint,
+                step_rad: worst.step_rad,
+                allowed_rad,
+            });
+        }
+        Ok(())
+    }
+
+    fn safety_stop(&mut self, reason: StopReason) {
+        self.safety = SafetyState::SafetyStop1;
+        self.stop_reason = Some(reason);
+        self.arm.brake();
+        self.session.close();
+    }
+
+    /// Recomputes the tip pose, the contact wrench and the external joint torques.
+    fn update_contact(&mut self) {
+        let q = self.arm.position_rad();
+        let (tip_in_base, jacobian) = self.kinematics.tip_pose_and_jacobian(q);
+        self.tip_in_phantom = self.phantom_in_base.inverse() * tip_in_base;
+        let qd = nalgebra::SVector::<f64, NUM_JOINTS>::from(*self.arm.velocity_rad_s());
+        let twist_base = jacobian * qd;
+        let to_phantom = self.phantom_in_base.rotation.inverse();
+        let twist = Twist {
+            linear_m_s: to_phantom * twist_base.fixed_rows::<3>(0).into_owned(),
+            angular_rad_s: to_phantom * twist_base.fixed_rows::<3>(3).into_owned(),
+        };
+        self.contact = self
+            .contact_model
+            .wrench(&self.phantom, &self.tip_in_phantom, &twist);
+        let to_base = self.phantom_in_base.rotation;
+        let force: Vector3<f64> = to_base * self.contact.force_n;
+        let torque: Vector3<f64> = to_base * self.contact.torque_nm;
+        let wrench = Vector6::new(force.x, force.y, force.z, torque.x, torque.y, torque.z);
+        let torque_nm: JointArray = (jacobian.transpose() * wrench).into();
+        self.external_torque_nm = torque_nm;
+    }
+
+    /// The true probe pose and contact force, for the renderer.
+    pub fn probe_truth(&self, now_ns: u64) -> ProbeTruth {
+        ProbeTruth {
+            t_ns: now_ns,
+            pose_in_phantom: Pose::from(&self.tip_in_phantom),
+            contact_force_n: self.contact.normal_force_n,
+        }
+    }
+
+    pub fn session_state(&self) -> SessionState {
+        self.session.state()
+    }
+
+    pub fn session_counters(&self) -> &RobotCounters {
+        self.session.counters()
+    }
+
+    pub fn safety_state(&self) -> SafetyState {
+        self.safety
+    }
+
+    pub fn stop_reason(&self) -> Option<StopReason> {
+        self.stop_reason
+    }
+
+    pub fn contact(&self) -> &ContactState {
+        &self.contact
+    }
+
+    pub fn arm(&self) -> &ArmDynamics {
+        &self.arm
+    }
+
+    pub fn tip_in_phantom(&self) -> &Isometry3<f64> {
+        &self.tip_in_phantom
+    }
+
+    pub fn phantom(&self) -> &Phantom {
+        &self.phantom
+    }
+
+    /// The largest command step applied or refused so far.
+    pub fn max_step(&self) -> StepRecord {
+        self.max_step
+    }
+
+    pub fn applied_commands(&self) -> u64 {
+        self.applied_commands
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use russ_robot::fri::{COMMAND_MESSAGE_ID, CommandData, FriBuffer, MessageHeader};
+
+    fn command_bytes(reflected: u32, sequence: u32, q: &JointArray) -> Vec<u8> {
+        let message = CommandMessage {
+            header: MessageHeader {
+                message_identifier: COMMAND_MESSAGE_ID,
+                sequence_counter: sequence,
+                reflected_sequence_counter: reflected,
+            },
+            command_data: CommandData {
+                joint_position_rad: *q,
+                cartesian_wrench_feed_forward: None,
+                joint_torque_nm: None,
+            },
+        };
+        let mut buffer: FriBuffer = [0; 1500];
+        let n = message.encode(&mut buffer).unwrap();
+        buffer[..n].to_vec()
+    }
+
+    /// Runs the session with on-time replies holding `q` until COMMANDING_ACTIVE.
+    fn activate(sim: &mut RobotSim, now: &mut u64) {
+        for sequence in 0..500 {
+            let (message, _) = sim.tick(*now);
+            if sim.session_state() == SessionState::CommandingActive {
+                return;
+            }
+            let q = *sim.arm().command_rad();
+            let bytes = command_bytes(message.header.sequence_counter, sequence, &q);
+            sim.on_datagram(&bytes, *now + 100_000).unwrap();
+            *now += 1_000_000;
+        }
+        panic!("session never became active: {:?}", sim.session_state());
+    }
+
+    #[test]
+    fn home_pose_holds_the_probe_down_above_the_skin() {
+        let sim = RobotSim::new(&SystemConfig::default()).unwrap();
+        let tip = sim.tip_in_phantom();
+        let probe_z_in_phantom = tip.rotation * Vector3::z();
+        assert!(probe_z_in_phantom.z < -0.999, "{probe_z_in_phantom:?}");
+        let p = tip.translation.vector;
+        let skin = sim
+            .phantom()
+            .skin_height_m(p.x, p.y)
+            .expect("tip over the phantom");
+        let gap_m = p.z - skin;
+        assert!((0.005..0.02).contains(&gap_m), "gap {gap_m} m");
+        assert_eq!(sim.contact().normal_force_n, 0.0);
+    }
+
+    #[test]
+    fn arm_follows_a_step_with_lag_and_settles() {
+        let mut arm = ArmDynamics::new(&[0.0; 7], 0.015);
+        arm.set_command(&[0.01; 7]);
+        arm.advance(0.005);
+        let early = arm.position_rad()[0];
+        assert!(early > 0.0 && early < 0.005, "{early}");
+        for _ in 0..200 {
+            arm.advance(0.001);
+        }
+        assert!((arm.position_rad()[0] - 0.01).abs() < 1e-5);
+        // Critically damped: never overshoots.
+        assert!(arm.position_rad()[0] <= 0.01 + 1e-12);
+    }
+
+    #[test]
+    fn session_reaches_commanding_active_and_applies_commands() {
+        let mut sim = RobotSim::new(&SystemConfig::default()).unwrap();
+        let mut now = 1_000_000_000;
+        activate(&mut sim, &mut now);
+        let (message, _) = sim.tick(now);
+        let mut q = *sim.arm().command_rad();
+        q[0] += 0.001;
+        let bytes = command_bytes(message.header.sequence_counter, 1000, &q);
+        let (outcome, _) = sim.on_datagram(&bytes, now + 50_000).unwrap();
+        assert_eq!(outcome, CommandOutcome::Applied);
+        assert_eq!(sim.arm().command_rad()[0], q[0]);
+        assert!(sim.max_step().ratio > 0.5 && sim.max_step().ratio < 1.0);
+    }
+
+    #[test]
+    fn a_command_jump_causes_a_latched_safety_stop() {
+        let mut sim = RobotSim::new(&SystemConfig::default()).unwrap();
+        let mut now = 1_000_000_000;
+        activate(&mut sim, &mut now);
+        let (message, _) = sim.tick(now);
+        let mut q = *sim.arm().command_rad();
+        q[3] += 0.05;
+        let bytes = command_bytes(message.header.sequence_counter, 1000, &q);
+        let (outcome, change) = sim.on_datagram(&bytes, now + 50_000).unwrap();
+        assert!(matches!(
+            outcome,
+            CommandOutcome::SafetyStop(StopReason::VelocityLimit { joint: 3, .. })
+        ));
+        assert_eq!(change.unwrap().to, SessionState::Idle);
+        assert_eq!(sim.safety_state(), SafetyState::SafetyStop1);
+        let (message, _) = sim.tick(now + 1_000_000);
+        assert_eq!(message.robot_info.safety_state, SafetyState::SafetyStop1);
+        assert_eq!(message.connection_info.session_state, SessionState::Idle);
+    }
+
+    #[test]
+    fn a_command_beyond_a_position_limit_stops_the_arm() {
+        let mut config = SystemConfig::default();
+        // Start next to joint 1's limit so one in-speed step crosses it.
+        config.robot.sim.home_joint_rad[0] = JOINT_POSITION_LIMITS_RAD[0] - 0.0005;
+        let mut sim = RobotSim::new(&config).unwrap();
+        let mut now = 1_000_000_000;
+        activate(&mut sim, &mut now);
+        let (message, _) = sim.tick(now);
+        let mut q = *sim.arm().command_rad();
+        q[0] += 0.001;
+        let bytes = command_bytes(message.header.sequence_counter, 1000, &q);
+        let (outcome, _) = sim.on_datagram(&bytes, now + 50_000).unwrap();
+        assert!(matches!(
+            outcome,
+            CommandOutcome::SafetyStop(StopReason::PositionLimit { joint: 0, .. })
+        ));
+    }
+
+    #[test]
+    fn pressing_into_the_skin_gives_external_torques_that_explain_the_force() {
+        let mut sim = RobotSim::new(&SystemConfig::default()).unwrap();
+        let target = *sim.tip_in_phantom();
+        // Move the probe 12 mm down (into the skin) by IK and let the arm settle.
+        let down = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, -0.012),
+            UnitQuaternion::identity(),
+        ) * target;
+        let goal_in_base = sim.phantom_in_base * down;
+        let q = sim
+            .kinematics
+            .solve_ik(sim.arm().position_rad(), &goal_in_base, &Default::default())
+            .unwrap();
+        sim.arm.set_command(&q);
+        for step in 0..300 {
+            sim.tick(1_000_000 * step);
+        }
+        let force = sim.contact().normal_force_n;
+        assert!(force > 1.0, "force {force} N");
+        let jacobian = sim.kinematics.jacobian(sim.arm().position_rad());
+        let wrench =
+            Kinematics::tip_wrench_from_external_torque(&jacobian, &sim.external_torque_nm, 1e-6);
+        let f_base = sim.phantom_in_base.rotation * sim.contact().force_n;
+        assert!((wrench.fixed_rows::<3>(0) - f_base).norm() < 1e-3 * force.max(1.0));
+    }
+}

@@ -1,0 +1,160 @@
+//! `russ-robot-sim`: the robot side of the FRI link on UDP, with the simulated arm.
+//!
+//! Every send period (1 ms by default, on an absolute schedule) it advances the arm, sends a
+//! monitoring message to the controller's address and publishes the true probe pose
+//! (`ProbeTruth`) for the grabber; between sends it reads command replies as they arrive, so
+//! their timing (which grades the link quality) is measured at arrival. Session changes and
+//! safety stops are printed; on exit it prints the largest command step it saw.
+
+use russ_core::monotonic_ns;
+use russ_ipc::channels;
+use russ_robot::fri::{FRI_MAX_MESSAGE_BYTES, FriBuffer};
+use russ_robot_sim::{CommandOutcome, RobotSim};
+use russ_service::Runtime;
+use std::io;
+use std::net::UdpSocket;
+use std::process::ExitCode;
+use std::time::Duration;
+
+const NAME: &str = "robot-sim";
+/// Bad datagrams are reported at most this often.
+const ERROR_REPORT_PERIOD_NS: u64 = 1_000_000_000;
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("{NAME}: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let mut rt = Runtime::start(NAME).map_err(|e| e.to_string())?;
+    let link = &rt.config.robot.link;
+    let bind = link
+        .robot_sim_socket()
+        .map_err(|e| format!("robot.link.robot_sim_address: {e}"))?;
+    let client = link
+        .controller_socket()
+        .map_err(|e| format!("robot.link.controller_address: {e}"))?;
+    let mut sim = RobotSim::new(&rt.config).map_err(|e| e.to_string())?;
+    let socket =
+        UdpSocket::bind(bind).map_err(|e| format!("cannot bind FRI address {bind}: {e}"))?;
+    let truths = rt
+        .ipc
+        .value_publisher::<channels::ProbeTruths>()
+        .map_err(|e| e.to_string())?;
+    println!("{NAME}: robot side of FRI on {bind}, sending to {client}");
+
+    let period_ns = (sim.period_s() * 1e9) as u64;
+    let mut out: FriBuffer = [0; FRI_MAX_MESSAGE_BYTES];
+    let mut input: FriBuffer = [0; FRI_MAX_MESSAGE_BYTES];
+    let mut bad = BadInput::default();
+    let mut overruns = 0u64;
+    let mut next_ns = monotonic_ns();
+    while rt.running() {
+        let now = monotonic_ns();
+        let (message, change) = sim.tick(now);
+        if let Some(change) = change {
+            println!("{NAME}: session {:?} -> {:?}", change.from, change.to);
+        }
+        match message.encode(&mut out) {
+            // A refused send (controller not up yet) is what a real robot sees too.
+            Ok(len) => {
+                let _ = socket.send_to(&out[..len], client);
+            }
+            Err(e) => bad.note(now, &format!("cannot encode monitoring message: {e}")),
+        }
+        let _ = truths.send(sim.probe_truth(now));
+        rt.tick(None);
+
+        next_ns += period_ns;
+        loop {
+            let now = monotonic_ns();
+            let Some(left) = next_ns.checked_sub(now).filter(|&l| l >= 1_000) else {
+                break;
+            };
+            // SO_RCVTIMEO: wake on a reply or at the next send time, whichever comes first.
+            if socket
+                .set_read_timeout(Some(Duration::from_nanos(left)))
+                .is_err()
+            {
+                break;
+            }
+            match socket.recv_from(&mut input) {
+                Ok((len, _)) => {
+                    let at = monotonic_ns();
+                    match sim.on_datagram(&input[..len], at) {
+                        Ok((outcome, change)) => {
+                            if let CommandOutcome::SafetyStop(reason) = outcome {
+                                println!("{NAME}: SAFETY STOP: {reason}");
+                            }
+                            if let Some(change) = change {
+                                println!("{NAME}: session {:?} -> {:?}", change.from, change.to);
+                            }
+                        }
+                        Err(e) => bad.note(at, &format!("bad command message: {e}")),
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock
+                            | io::ErrorKind::TimedOut
+                            | io::ErrorKind::ConnectionRefused
+                            | io::ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => bad.note(monotonic_ns(), &format!("socket: {e}")),
+            }
+        }
+        // Far behind (the process was stopped): restart the schedule instead of bursting.
+        if monotonic_ns() > next_ns + 10 * period_ns {
+            overruns += 1;
+            next_ns = monotonic_ns();
+        }
+    }
+    let step = sim.max_step();
+    let counters = sim.session_counters();
+    println!(
+        "{NAME}: stopped; max command step {:.6} rad (joint {}) = {:.3} of the velocity limit; \
+         {} commands applied; replies on time {}, late {}, missing {}, unexpected {}; \
+         {} bad datagrams; {} schedule overruns; safety {:?}",
+        step.step_rad,
+        step.joint + 1,
+        step.ratio,
+        sim.applied_commands(),
+        counters.on_time,
+        counters.late,
+        counters.missing,
+        counters.unexpected,
+        bad.count,
+        overruns,
+        sim.safety_state()
+    );
+    Ok(())
+}
+
+/// Counts bad input and prints at most one line per second about it.
+#[derive(Default)]
+struct BadInput {
+    count: u64,
+    last_report_ns: u64,
+    unreported: u64,
+}
+
+impl BadInput {
+    fn note(&mut self, now_ns: u64, what: &str) {
+        self.count += 1;
+        self.unreported += 1;
+        if self.last_report_ns == 0 || now_ns - self.last_report_ns >= ERROR_REPORT_PERIOD_NS {
+            eprintln!(
+                "{NAME}: {what} ({} such since the last report)",
+                self.unreported
+            );
+            self.last_report_ns = now_ns;
+            self.unreported = 0;
+        }
+    }
+}

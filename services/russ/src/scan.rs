@@ -1,0 +1,148 @@
+//! `russ scan start|stop|status`: drive the controller's scan state machine and show the
+//! robot's state, over the `ScanRequests` and `RobotStates` channels.
+
+use russ_core::messages::{RobotState, ScanRequest};
+use russ_core::monotonic_ns;
+use russ_ipc::{Domain, Ipc, channels};
+use russ_robot::control::ScanPhase;
+use russ_robot::fri::{ConnectionQuality, SafetyState, SessionState};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// `ScanRequest::kind` values the controller understands.
+const REQUEST_START: u8 = 1;
+const REQUEST_STOP: u8 = 2;
+
+#[derive(clap::Args)]
+pub struct ScanArgs {
+    #[command(subcommand)]
+    pub action: ScanAction,
+    #[arg(long, global = true)]
+    pub config: Option<PathBuf>,
+    /// How long `status` waits for the controller's robot state, ms.
+    #[arg(long, global = true, default_value_t = 1000)]
+    pub wait_ms: u64,
+}
+
+#[derive(clap::Subcommand, Clone, Copy)]
+pub enum ScanAction {
+    /// Start a scan: approach, contact, force ramp, then advance along the vessel.
+    Start,
+    /// Stop the scan: retract from any phase.
+    Stop,
+    /// The controller's newest robot state.
+    Status,
+}
+
+pub fn run(args: &ScanArgs, domain: &Domain) -> Result<(), String> {
+    let ipc = Ipc::open(&format!("russ-scan-{}", std::process::id()), domain)
+        .map_err(|e| e.to_string())?;
+    match args.action {
+        ScanAction::Start => request(&ipc, REQUEST_START, domain),
+        ScanAction::Stop => request(&ipc, REQUEST_STOP, domain),
+        ScanAction::Status => {
+            let states = ipc
+                .value_subscriber::<channels::RobotStates>()
+                .map_err(|e| e.to_string())?;
+            let deadline = Instant::now() + Duration::from_millis(args.wait_ms);
+            loop {
+                if let Some(state) = states.receive_latest().map_err(|e| e.to_string())? {
+                    print!("{}", format_state(&state, monotonic_ns()));
+                    return Ok(());
+                }
+                if Instant::now() >= deadline {
+                    return Err(format!(
+                        "no robot state within {} ms (is the controller running in domain {}?)",
+                        args.wait_ms,
+                        domain.name()
+                    ));
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+}
+
+fn request(ipc: &Ipc, kind: u8, domain: &Domain) -> Result<(), String> {
+    let requests = ipc
+        .value_publisher::<channels::ScanRequests>()
+        .map_err(|e| e.to_string())?;
+    let reached = requests
+        .send(ScanRequest {
+            t_ns: monotonic_ns(),
+            kind,
+        })
+        .map_err(|e| e.to_string())?;
+    if reached == 0 {
+        return Err(format!(
+            "no controller is listening for scan requests in domain {}",
+            domain.name()
+        ));
+    }
+    println!(
+        "scan {} requested",
+        if kind == REQUEST_START {
+            "start"
+        } else {
+            "stop"
+        }
+    );
+    Ok(())
+}
+
+/// The state as the lines `russ scan status` prints.
+pub fn format_state(state: &RobotState, now_ns: u64) -> String {
+    let phase = ScanPhase::from_code(state.scan_state).map_or("unknown", ScanPhase::name);
+    let vision = if state.vision_age_ns == u64::MAX {
+        "none".to_string()
+    } else {
+        format!("{:.1} ms old", state.vision_age_ns as f64 * 1e-6)
+    };
+    let [x, y, z] = state.probe_pose.position_m;
+    format!(
+        "scan phase     {phase}\n\
+         session        {:?} (quality {:?}, safety {:?})\n\
+         force z        {:.2} N (set point {:.2} N)\n\
+         probe tip      [{:.4}, {:.4}, {:.4}] m (base frame)\n\
+         vision         {vision}\n\
+         lost packets   {}\n\
+         guard actions  {}\n\
+         state age      {:.1} ms\n",
+        SessionState::from_wire(i32::from(state.session_state)),
+        ConnectionQuality::from_wire(i32::from(state.quality)),
+        SafetyState::from_wire(i32::from(state.safety_state)),
+        state.force_z_n,
+        state.force_setpoint_n,
+        x,
+        y,
+        z,
+        state.lost_packets,
+        state.guard_interventions,
+        now_ns.saturating_sub(state.t_ns) as f64 * 1e-6,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_names_the_phase_session_and_force() {
+        let state = RobotState {
+            t_ns: 1_000_000,
+            session_state: 4,
+            quality: 3,
+            scan_state: ScanPhase::Scan.code(),
+            force_z_n: 4.9,
+            force_setpoint_n: 5.0,
+            vision_age_ns: 12_000_000,
+            ..RobotState::default()
+        };
+        let text = format_state(&state, 3_000_000);
+        assert!(text.contains("scan phase     scan"), "{text}");
+        assert!(text.contains("CommandingActive (quality Excellent, safety Normal)"));
+        assert!(text.contains("4.90 N (set point 5.00 N)"));
+        assert!(text.contains("12.0 ms old"));
+        assert!(text.contains("state age      2.0 ms"));
+    }
+}
