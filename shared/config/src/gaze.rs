@@ -1,36 +1,168 @@
 //! `[gaze]` and `[history]`: eye-tracker input, raw gaze heatmaps and the 64-frame history.
+//!
+//! The heatmap and history sizes are not here: they are `sizes.history_size` and
+//! `sizes.history_frames`, which every process that opens those channels shares.
 
 use russ_core::validate::{Problems, Validate, key};
 use russ_gaze::{GazeIngestParams, OperatorParams};
-use russ_vision::{HeatmapParams, HistoryParams};
 use serde::Deserialize;
+use std::net::SocketAddr;
 
-#[derive(Debug, Clone, Default, Deserialize)]
+/// Where the gaze service gets its samples from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GazeSource {
+    /// The simulated sonographer, looking at the simulator's vessels (`channels::SimTruth`).
+    #[default]
+    Sim,
+    /// Gaze datagrams v1 (`shared/gaze/DATAGRAM.md`) from a tracker bridge over UDP.
+    Udp,
+    /// A recorded gaze replay file (CSV v1), played against the live frame clock.
+    Replay,
+}
+
+#[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GazeSection {
+    /// `sim`, `udp` or `replay`. Default `sim`.
+    pub source: GazeSource,
+    /// Address the UDP socket binds (source `udp`). Default `127.0.0.1:45454`: loopback only,
+    /// so only a bridge on this host can inject gaze; bind a lab-network address on purpose.
+    pub udp_bind: String,
+    /// Replay file (source `replay`), relative to the working directory. Default empty.
+    pub replay_file: String,
+    /// Longest frame interval whose gaze goes into one heatmap, ms: after a pause in the frames
+    /// (grabber restart) a heatmap holds only this much of the gaze before its frame.
+    /// Default 100 (three frames at 30 fps).
+    pub max_interval_ms: f64,
+    /// Side of the all-ones kernel at a 256 x 256 heatmap, px; scaled to `sizes.history_size`.
+    /// Default 30 (the paper).
+    pub reference_kernel_px: usize,
     /// Checks, clock alignment and screen mapping of tracker samples.
     pub ingest: GazeIngestParams,
     /// The simulated sonographer (source `sim`).
     pub operator: OperatorParams,
-    pub heatmap: HeatmapParams,
+}
+
+impl Default for GazeSection {
+    fn default() -> Self {
+        GazeSection {
+            source: GazeSource::Sim,
+            udp_bind: "127.0.0.1:45454".into(),
+            replay_file: String::new(),
+            max_interval_ms: 100.0,
+            reference_kernel_px: russ_vision::heatmap::PAPER_KERNEL_PX,
+            ingest: GazeIngestParams::default(),
+            operator: OperatorParams::default(),
+        }
+    }
 }
 
 impl Validate for GazeSection {
     fn validate(&self, at: &str, p: &mut Problems) {
+        if self.udp_bind.parse::<SocketAddr>().is_err() {
+            p.push(
+                key(at, "udp_bind"),
+                format!("{:?}", self.udp_bind),
+                "an IP address and port, such as \"127.0.0.1:45454\"",
+            );
+        }
+        if self.source == GazeSource::Replay && self.replay_file.is_empty() {
+            p.push(
+                key(at, "replay_file"),
+                "\"\"",
+                "a gaze replay file when source = \"replay\"",
+            );
+        }
+        p.range(
+            key(at, "max_interval_ms"),
+            self.max_interval_ms,
+            1.0,
+            10_000.0,
+        );
+        p.range(
+            key(at, "reference_kernel_px"),
+            self.reference_kernel_px,
+            1,
+            russ_vision::heatmap::REFERENCE_SIDE_PX,
+        );
         self.ingest.validate(&key(at, "ingest"), p);
         self.operator.validate(&key(at, "operator"), p);
-        self.heatmap.validate(&key(at, "heatmap"), p);
     }
 }
 
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HistorySection {
-    pub ring: HistoryParams,
+    /// Oldest mask, in frames before a gaze heatmap, that still counts as that frame's feedback;
+    /// an older one (the segmenter stopped) is a missing mask, an all-zero frame. Default 3
+    /// (normally the mask of the previous frame is there; two more frames of slack).
+    pub max_mask_lag_frames: u64,
+}
+
+impl Default for HistorySection {
+    fn default() -> Self {
+        HistorySection {
+            max_mask_lag_frames: 3,
+        }
+    }
 }
 
 impl Validate for HistorySection {
     fn validate(&self, at: &str, p: &mut Problems) {
-        self.ring.validate(&key(at, "ring"), p);
+        p.range(
+            key(at, "max_mask_lag_frames"),
+            self.max_mask_lag_frames,
+            1,
+            256,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problems_of(section: &impl Validate) -> String {
+        let mut p = Problems::default();
+        section.validate("gaze", &mut p);
+        p.0.iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+
+    #[test]
+    fn defaults_are_valid_and_loopback() {
+        assert_eq!(problems_of(&GazeSection::default()), "");
+        assert_eq!(problems_of(&HistorySection::default()), "");
+        let addr: SocketAddr = GazeSection::default().udp_bind.parse().unwrap();
+        assert!(addr.ip().is_loopback());
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        let gaze = GazeSection {
+            source: GazeSource::Replay,
+            udp_bind: "localhost".into(),
+            max_interval_ms: 0.0,
+            ..GazeSection::default()
+        };
+        let text = problems_of(&gaze);
+        for k in ["gaze.udp_bind", "gaze.replay_file", "gaze.max_interval_ms"] {
+            assert!(text.contains(k), "{k} missing in {text}");
+        }
+        let text = problems_of(&HistorySection {
+            max_mask_lag_frames: 0,
+        });
+        assert!(text.contains("max_mask_lag_frames"), "{text}");
+    }
+
+    #[test]
+    fn source_parses_from_toml() {
+        let gaze: GazeSection =
+            toml::from_str("source = \"udp\"\nudp_bind = \"127.0.0.1:5000\"").unwrap();
+        assert_eq!(gaze.source, GazeSource::Udp);
+        assert!(toml::from_str::<GazeSection>("source = \"tobii\"").is_err());
     }
 }

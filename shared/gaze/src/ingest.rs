@@ -49,6 +49,20 @@ pub struct GazeIngestCounters {
 }
 
 impl GazeIngestCounters {
+    /// Samples that entered the path, whatever became of them.
+    pub fn samples_seen(&self) -> u64 {
+        self.samples_accepted
+            + self.samples_undefined_flags
+            + self.samples_negative_time
+            + self.samples_non_monotonic
+            + self.samples_tracker_invalid
+            + self.samples_nan
+            + self.samples_infinite
+            + self.samples_out_of_range
+            + self.samples_off_image
+            + self.samples_stale
+    }
+
     /// Counts one sample check outcome (acceptance is counted later, when a point comes out).
     pub(crate) fn count(&mut self, result: Result<(), Rejection>) {
         let Err(rejection) = result else { return };

@@ -5,6 +5,7 @@
 //! - [`mapping`]: where the image sits on the operator's screen; screen <-> pixel coordinates.
 //! - [`clock`]: tracker clock -> host `CLOCK_MONOTONIC`, by a sliding-window minimum with drift.
 //! - [`ingest`]: the whole input path with its [`GazeIngestCounters`].
+//! - [`binning`]: gaze points grouped into each ultrasound frame's interval.
 //! - [`operator`]: a simulated sonographer's gaze (fixations, glances, blinks, intention switches).
 //! - [`replay`]: recorded gaze as a CSV file.
 //!
@@ -12,6 +13,7 @@
 //! coordinates are continuous `[x, y]` = `[column, row]` with pixel centres at `+0.5`, as in
 //! `russ-vision`.
 
+pub mod binning;
 pub mod checks;
 pub mod clock;
 pub mod datagram;
@@ -21,6 +23,7 @@ pub mod operator;
 pub mod replay;
 pub mod sample;
 
+pub use binning::{BinningCounters, FrameBinner};
 pub use checks::{Rejection, SampleChecker};
 pub use clock::{ClockAligner, ClockParams};
 pub use datagram::{DatagramError, DatagramHeader, EncodeError, decode, encode};

@@ -179,6 +179,16 @@ impl HistoryRing {
         self.filled = (self.filled + 1).min(self.frames);
     }
 
+    /// Empties the window (all zero, fill level 0, no newest sequence number) and keeps the
+    /// counters: for a source whose sequence numbers started again (a restarted grabber), whose
+    /// frames can no longer be placed on the old time axis.
+    pub fn clear(&mut self) {
+        self.buffer.fill(0.0);
+        self.head = 0;
+        self.filled = 0;
+        self.newest_seq = None;
+    }
+
     /// The last `T` frames, oldest first, `T * height * width` values, zero-padded at the old
     /// end until `T` frames have been pushed.
     pub fn window(&self) -> &[f32] {

@@ -151,3 +151,26 @@ fn matches_a_vecdeque_model_on_random_sequences() {
         }
     }
 }
+
+#[test]
+fn clear_starts_a_new_time_axis_and_keeps_the_counters() {
+    let mut ring = HistoryRing::new(&HistoryParams { frames: 4 }, 1, 2).unwrap();
+    for seq in 10..16u64 {
+        ring.push(seq, &frame_of(seq as f32, 2)).unwrap();
+    }
+    assert!(ring.push(3, &frame_of(3.0, 2)).is_err());
+    ring.clear();
+    assert_eq!(ring.fill_level(), 0);
+    assert_eq!(ring.newest_seq(), None);
+    assert!(ring.window().iter().all(|&v| v == 0.0));
+    // Sequence numbers that started again are accepted on the new axis.
+    ring.push(3, &frame_of(3.0, 2)).unwrap();
+    ring.push(4, &frame_of(4.0, 2)).unwrap();
+    assert_eq!(ring.fill_level(), 2);
+    let window = ring.window();
+    assert_eq!(&window[..4], &[0.0; 4]);
+    assert_eq!(window[4], 3.0);
+    assert_eq!(window[6], 4.0);
+    assert_eq!(ring.counters().accepted, 8);
+    assert_eq!(ring.counters().out_of_order, 1);
+}

@@ -1,0 +1,287 @@
+//! The three gaze sources. Each turns its samples into [`GazePoint`]s through the one
+//! [`GazeIngest`] path (checks, clock alignment, screen mapping), so simulated, live and replayed
+//! gaze are judged and counted alike.
+
+use russ_core::messages::{MAX_VESSELS, SimTruthHeader};
+use russ_gaze::{
+    FrameGeometry, GazeIngest, GazePoint, OperatorModel, OperatorParams, OperatorTruth,
+    ReplayError, ReplayReader, SimulatedGaze, TrackerSample, VisibleVessel,
+    datagram::MAX_DATAGRAM_LEN,
+};
+use std::fs::File;
+use std::io::{BufReader, ErrorKind};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::Path;
+
+/// Why a source could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error("cannot bind the gaze UDP socket to {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("cannot open gaze replay file {path}: {source}")]
+    OpenReplay {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("gaze replay file {path}: {source}")]
+    Replay { path: String, source: ReplayError },
+    #[error("{0}")]
+    Operator(#[from] russ_gaze::GazeParamsError),
+}
+
+/// Gaze datagrams from a tracker bridge, read without blocking.
+#[derive(Debug)]
+pub struct UdpInput {
+    socket: UdpSocket,
+    /// One byte more than the largest valid datagram, so an oversized one is seen as such
+    /// (the kernel truncates a datagram to the buffer).
+    buffer: [u8; MAX_DATAGRAM_LEN + 1],
+    /// Socket errors other than "nothing to read".
+    pub socket_errors: u64,
+}
+
+/// A refused datagram or a socket error, for the caller's rate-limited log.
+#[derive(Debug)]
+pub enum UdpProblem {
+    Datagram(russ_gaze::DatagramError),
+    Socket(std::io::Error),
+}
+
+impl std::fmt::Display for UdpProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            UdpProblem::Datagram(e) => write!(f, "dropped: {e}"),
+            UdpProblem::Socket(e) => write!(f, "socket: {e}"),
+        }
+    }
+}
+
+impl UdpInput {
+    pub fn bind(addr: SocketAddr) -> Result<Self, InputError> {
+        let bind = |addr| -> std::io::Result<UdpSocket> {
+            let socket = UdpSocket::bind(addr)?;
+            socket.set_nonblocking(true)?;
+            Ok(socket)
+        };
+        let socket = bind(addr).map_err(|source| InputError::Bind { addr, source })?;
+        Ok(Self {
+            socket,
+            buffer: [0; MAX_DATAGRAM_LEN + 1],
+            socket_errors: 0,
+        })
+    }
+
+    /// The bound address (the port the OS chose when binding port 0).
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+
+    /// Reads every queued datagram through `ingest` into `points`, stamping each with
+    /// `now_ns()` at arrival; each refused datagram or socket error goes to `problem`.
+    pub fn poll(
+        &mut self,
+        ingest: &mut GazeIngest,
+        now_ns: impl Fn() -> i64,
+        points: &mut Vec<GazePoint>,
+        mut problem: impl FnMut(UdpProblem),
+    ) {
+        loop {
+            match self.socket.recv(&mut self.buffer) {
+                Ok(len) => {
+                    if let Err(e) = ingest.ingest_datagram(&self.buffer[..len], now_ns(), points) {
+                        problem(UdpProblem::Datagram(e));
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    // ICMP errors and the like: count and try again on the next poll.
+                    self.socket_errors += 1;
+                    problem(UdpProblem::Socket(e));
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// A replay file played against the live frame clock: its first sample is placed at the first
+/// frame's capture, and every later sample keeps its recorded distance from it.
+#[derive(Debug)]
+pub struct ReplayInput {
+    path: String,
+    reader: Option<ReplayReader<BufReader<File>>>,
+    next: Option<TrackerSample>,
+    /// Host time minus recorded time, ns, fixed at the first frame.
+    offset_ns: Option<i64>,
+    /// Lines that could not be parsed (skipped).
+    pub bad_lines: u64,
+}
+
+impl ReplayInput {
+    /// Opens `path` and checks its header.
+    pub fn open(path: &str) -> Result<Self, InputError> {
+        let file = File::open(Path::new(path)).map_err(|source| InputError::OpenReplay {
+            path: path.to_string(),
+            source,
+        })?;
+        let reader =
+            ReplayReader::new(BufReader::new(file)).map_err(|source| InputError::Replay {
+                path: path.to_string(),
+                source,
+            })?;
+        Ok(Self {
+            path: path.to_string(),
+            reader: Some(reader),
+            next: None,
+            offset_ns: None,
+            bad_lines: 0,
+        })
+    }
+
+    /// Whether every sample has been played.
+    pub fn finished(&self) -> bool {
+        self.reader.is_none() && self.next.is_none()
+    }
+
+    /// Plays every sample up to host time `until_ns` through `ingest` into `points`; a bad
+    /// line is skipped and reported to `problem`, a read error ends the replay.
+    pub fn play_until(
+        &mut self,
+        until_ns: i64,
+        ingest: &mut GazeIngest,
+        points: &mut Vec<GazePoint>,
+        mut problem: impl FnMut(&str, &ReplayError),
+    ) {
+        loop {
+            if self.next.is_none() {
+                self.next = self.read_sample(&mut problem);
+            }
+            let Some(sample) = self.next else { return };
+            let offset = *self
+                .offset_ns
+                .get_or_insert(until_ns.saturating_sub(sample.timestamp_ns));
+            let host_ns = sample.timestamp_ns.saturating_add(offset);
+            if host_ns > until_ns {
+                return;
+            }
+            // A recorded sample "arrives" at its own time: the aligner sees no delay.
+            ingest.ingest_sample(sample, host_ns, points);
+            self.next = None;
+        }
+    }
+
+    fn read_sample(
+        &mut self,
+        problem: &mut impl FnMut(&str, &ReplayError),
+    ) -> Option<TrackerSample> {
+        loop {
+            let reader = self.reader.as_mut()?;
+            match reader.next_sample() {
+                Ok(Some(sample)) => return Some(sample),
+                Ok(None) => {
+                    self.reader = None;
+                    return None;
+                }
+                Err(e @ ReplayError::BadLine { .. }) => {
+                    self.bad_lines += 1;
+                    problem(&self.path, &e);
+                }
+                Err(e) => {
+                    problem(&self.path, &e);
+                    self.reader = None;
+                    return None;
+                }
+            }
+        }
+    }
+}
+
+/// The simulated sonographer looking at the simulator's visible vessels.
+#[derive(Debug)]
+pub struct SimInput {
+    operator: OperatorModel,
+    samples: Vec<SimulatedGaze>,
+    vessels: Vec<VisibleVessel>,
+    /// Sequence number of the truth the vessels came from.
+    truth_seq: Option<u64>,
+    last_capture_ns: Option<i64>,
+    /// What the operator meant in the last frame.
+    pub truth: Option<OperatorTruth>,
+}
+
+impl SimInput {
+    pub fn new(params: &OperatorParams) -> Result<Self, InputError> {
+        Ok(Self {
+            operator: OperatorModel::new(params.clone())?,
+            // A 2 kHz tracker (the largest rate accepted) gives about 67 samples per frame.
+            samples: Vec::with_capacity(256),
+            vessels: Vec::with_capacity(MAX_VESSELS),
+            truth_seq: None,
+            last_capture_ns: None,
+            truth: None,
+        })
+    }
+
+    /// Takes the visible vessels of the simulator's truth for frame `header.trace.seq`.
+    pub fn set_truth(&mut self, header: &SimTruthHeader) {
+        self.vessels.clear();
+        let n = (header.n_vessels as usize).min(MAX_VESSELS);
+        self.vessels.extend(
+            header.vessels[..n]
+                .iter()
+                .filter(|v| v.id != 0 && v.centroid_px.iter().all(|c| c.is_finite()))
+                .map(|v| VisibleVessel {
+                    id: v.id,
+                    centroid_px: v.centroid_px,
+                }),
+        );
+        self.truth_seq = Some(header.trace.seq);
+    }
+
+    /// Sequence number of the truth in use, if any arrived.
+    pub fn truth_seq(&self) -> Option<u64> {
+        self.truth_seq
+    }
+
+    /// Simulates the operator over the interval that ends at this frame's capture (after the
+    /// previous frame's capture, up to and including this one, or `first_interval_ns` for the
+    /// first frame) and runs the samples through `ingest` into `points`. Returns the
+    /// operator's intention in that interval; `None` for a frame not after the previous one.
+    pub fn step(
+        &mut self,
+        capture_ns: i64,
+        frame: FrameGeometry,
+        first_interval_ns: i64,
+        ingest: &mut GazeIngest,
+        points: &mut Vec<GazePoint>,
+    ) -> Option<OperatorTruth> {
+        if self.last_capture_ns.is_some_and(|last| capture_ns <= last) {
+            return None;
+        }
+        let start_ns = self
+            .last_capture_ns
+            .unwrap_or(capture_ns.saturating_sub(first_interval_ns));
+        self.last_capture_ns = Some(capture_ns);
+        self.samples.clear();
+        // The model's intervals are [start, end): shift by 1 ns to get (previous, capture].
+        let truth = self.operator.step(
+            start_ns + 1,
+            capture_ns + 1,
+            &self.vessels,
+            frame,
+            &mut self.samples,
+        );
+        let mapping = *ingest.mapping();
+        for sample in &self.samples {
+            // The simulated tracker shares the host clock and has no delay.
+            let tracker = sample.to_tracker_sample(&mapping);
+            ingest.ingest_sample(tracker, sample.timestamp_ns, points);
+        }
+        self.truth = Some(truth);
+        Some(truth)
+    }
+}

@@ -1,0 +1,140 @@
+//! What the gaze service counts, as one line of `key=value` pairs, and warnings that cannot
+//! flood the log.
+
+use russ_gaze::{BinningCounters, GazeIngestCounters};
+use std::fmt;
+
+/// Everything the service has counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GazeStats {
+    pub ingest: GazeIngestCounters,
+    pub binning: BinningCounters,
+    /// Heatmaps published.
+    pub heatmaps: u64,
+    /// Heatmaps with at least one gaze point.
+    pub heatmaps_with_gaze: u64,
+    /// UDP socket errors.
+    pub socket_errors: u64,
+    /// Replay lines that could not be parsed.
+    pub replay_bad_lines: u64,
+    /// Frames (sim) whose simulator truth had not arrived; the newest older truth was used.
+    pub truth_late: u64,
+    /// Samples, heatmaps or windows that could not be received or sent.
+    pub channel_errors: u64,
+}
+
+impl fmt::Display for GazeStats {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let i = &self.ingest;
+        let b = &self.binning;
+        let fields: [(&str, u64); 30] = [
+            ("heatmaps", self.heatmaps),
+            ("heatmaps_with_gaze", self.heatmaps_with_gaze),
+            ("datagrams_accepted", i.datagrams_accepted),
+            ("datagrams_bad_length", i.datagrams_bad_length),
+            ("datagrams_bad_magic", i.datagrams_bad_magic),
+            ("datagrams_bad_version", i.datagrams_bad_version),
+            ("datagrams_bad_flags", i.datagrams_bad_flags),
+            ("datagrams_lost", i.datagrams_lost),
+            ("datagrams_out_of_sequence", i.datagrams_out_of_sequence),
+            ("samples_accepted", i.samples_accepted),
+            ("samples_undefined_flags", i.samples_undefined_flags),
+            ("samples_negative_time", i.samples_negative_time),
+            ("samples_non_monotonic", i.samples_non_monotonic),
+            ("samples_tracker_invalid", i.samples_tracker_invalid),
+            ("samples_nan", i.samples_nan),
+            ("samples_infinite", i.samples_infinite),
+            ("samples_out_of_range", i.samples_out_of_range),
+            ("samples_off_image", i.samples_off_image),
+            ("samples_stale", i.samples_stale),
+            ("points_binned", b.binned),
+            ("points_late", b.late),
+            ("points_expired", b.expired),
+            ("points_overflowed", b.overflowed),
+            ("frames_out_of_order", b.frames_out_of_order),
+            ("socket_errors", self.socket_errors),
+            ("replay_bad_lines", self.replay_bad_lines),
+            ("truth_late", self.truth_late),
+            ("channel_errors", self.channel_errors),
+            ("samples_seen", i.samples_seen()),
+            ("datagrams_refused", datagrams_refused(i)),
+        ];
+        f.write_str("gaze counters:")?;
+        for (name, value) in fields {
+            write!(f, " {name}={value}")?;
+        }
+        Ok(())
+    }
+}
+
+fn datagrams_refused(i: &GazeIngestCounters) -> u64 {
+    i.datagrams_bad_length + i.datagrams_bad_magic + i.datagrams_bad_version + i.datagrams_bad_flags
+}
+
+/// Prints at most one warning per period; the ones in between are counted and their number is
+/// printed with the next one.
+#[derive(Debug, Clone)]
+pub struct RateLimitedWarning {
+    period_ns: u64,
+    next_ns: u64,
+    suppressed: u64,
+}
+
+impl RateLimitedWarning {
+    pub fn new(period_ns: u64) -> Self {
+        Self {
+            period_ns,
+            next_ns: 0,
+            suppressed: 0,
+        }
+    }
+
+    /// The line to print for `message` at `now_ns`, or `None` while the period lasts.
+    pub fn admit(&mut self, now_ns: u64, message: &dyn fmt::Display) -> Option<String> {
+        if now_ns < self.next_ns {
+            self.suppressed += 1;
+            return None;
+        }
+        self.next_ns = now_ns.saturating_add(self.period_ns);
+        let line = match std::mem::take(&mut self.suppressed) {
+            0 => format!("{message}"),
+            n => format!("{message} ({n} more since the last warning)"),
+        };
+        Some(line)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn warnings_are_limited_and_the_suppressed_counted() {
+        let mut w = RateLimitedWarning::new(1_000);
+        assert_eq!(w.admit(0, &"a").as_deref(), Some("a"));
+        assert_eq!(w.admit(10, &"b"), None);
+        assert_eq!(w.admit(999, &"c"), None);
+        assert_eq!(
+            w.admit(1_000, &"d").as_deref(),
+            Some("d (2 more since the last warning)")
+        );
+    }
+
+    #[test]
+    fn the_counters_line_names_every_counter() {
+        let stats = GazeStats {
+            heatmaps: 3,
+            ingest: GazeIngestCounters {
+                samples_nan: 2,
+                datagrams_bad_magic: 1,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let line = stats.to_string();
+        assert!(line.starts_with("gaze counters: heatmaps=3 "), "{line}");
+        assert!(line.contains(" samples_nan=2 "), "{line}");
+        assert!(line.contains(" samples_seen=2 "), "{line}");
+        assert!(line.ends_with(" datagrams_refused=1"), "{line}");
+    }
+}
