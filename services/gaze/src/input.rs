@@ -285,3 +285,92 @@ impl SimInput {
         Some(truth)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use russ_gaze::GazeIngestParams;
+    use std::io::Write;
+
+    fn ingest() -> GazeIngest {
+        GazeIngest::new(&GazeIngestParams::default(), 64, 64).unwrap()
+    }
+
+    #[test]
+    fn replay_starts_at_the_first_frame_keeps_spacing_and_skips_bad_lines() {
+        let mut file = tempfile::NamedTempFile::new().unwrap();
+        writeln!(
+            file,
+            "# gaze-russ gaze replay v1\nt_ns,screen_x,screen_y,valid\n\
+             1000000000,0.5,0.5,1\nnot,a,line\n1010000000,,,0\n1020000000,0.5,0.5,1"
+        )
+        .unwrap();
+        let mut replay = ReplayInput::open(file.path().to_str().unwrap()).unwrap();
+        let (mut ingest, mut points, mut problems) = (ingest(), Vec::new(), 0);
+        replay.play_until(5_000_000_000, &mut ingest, &mut points, |_, _| {
+            problems += 1
+        });
+        assert_eq!(points.len(), 1);
+        assert_eq!(points[0].host_ns, 5_000_000_000);
+        assert_eq!(points[0].pixel_xy, [32.0, 32.0]);
+        replay.play_until(5_015_000_000, &mut ingest, &mut points, |_, _| {
+            problems += 1
+        });
+        // The blink at +10 ms is counted by the ingest path, not turned into a point.
+        assert_eq!(points.len(), 1);
+        assert_eq!(ingest.counters().samples_tracker_invalid, 1);
+        assert!(!replay.finished());
+        replay.play_until(5_020_000_000, &mut ingest, &mut points, |_, _| {
+            problems += 1
+        });
+        assert_eq!(points.len(), 2);
+        assert_eq!(points[1].host_ns, 5_020_000_000);
+        replay.play_until(6_000_000_000, &mut ingest, &mut points, |_, _| {
+            problems += 1
+        });
+        assert!(replay.finished());
+        assert_eq!((replay.bad_lines, problems), (1, 1));
+    }
+
+    #[test]
+    fn a_replay_file_without_the_header_is_refused_at_open() {
+        let mut file = tempfile::NamedTempFile::new().unwrap();
+        writeln!(file, "t_ns,x,y\n1,2,3").unwrap();
+        let err = ReplayInput::open(file.path().to_str().unwrap()).unwrap_err();
+        assert!(
+            err.to_string().contains("not a gaze replay v1 file"),
+            "{err}"
+        );
+        assert!(matches!(
+            ReplayInput::open("/nonexistent/gaze.csv"),
+            Err(InputError::OpenReplay { .. })
+        ));
+    }
+
+    #[test]
+    fn udp_input_drains_the_socket_and_reports_refused_datagrams() {
+        let mut udp = UdpInput::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+        let target = udp.local_addr().unwrap();
+        let sender = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let now = russ_core::monotonic_ns() as i64;
+        let mut valid = Vec::new();
+        russ_gaze::encode(0, &[TrackerSample::gaze(now, [0.5, 0.5])], &mut valid).unwrap();
+        sender.send_to(b"GZRS", target).unwrap();
+        sender.send_to(&valid, target).unwrap();
+        let (mut ingest, mut points, mut problems) = (ingest(), Vec::new(), Vec::new());
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while points.is_empty() && std::time::Instant::now() < deadline {
+            udp.poll(
+                &mut ingest,
+                || russ_core::monotonic_ns() as i64,
+                &mut points,
+                |p| problems.push(p.to_string()),
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert_eq!(points.len(), 1);
+        assert_eq!(problems.len(), 1);
+        assert!(problems[0].contains("shorter than"), "{problems:?}");
+        assert_eq!(ingest.counters().datagrams_bad_length, 1);
+    }
+}
