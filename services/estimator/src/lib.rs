@@ -138,7 +138,7 @@ impl ModelEstimator {
 #[derive(Debug)]
 pub enum AttentionEstimator {
     Model(Box<ModelEstimator>),
-    Heuristic(HeuristicEstimator),
+    Heuristic(Box<HeuristicEstimator>),
 }
 
 /// What one window produced.
@@ -165,12 +165,14 @@ impl AttentionEstimator {
                 ),
             }
         }
-        Ok(AttentionEstimator::Heuristic(HeuristicEstimator::new(
-            sizes.frames,
-            sizes.side,
-            sizes.out_side,
-            &config.models.heuristic,
-        )?))
+        Ok(AttentionEstimator::Heuristic(Box::new(
+            HeuristicEstimator::new(
+                sizes.frames,
+                sizes.side,
+                sizes.out_side,
+                &config.models.heuristic,
+            )?,
+        )))
     }
 
     /// One line for the service's start-up message.
