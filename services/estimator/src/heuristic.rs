@@ -132,11 +132,6 @@ impl HeuristicEstimator {
         }
     }
 
-    /// The current target.
-    pub fn target(&self) -> HeuristicTarget {
-        self.target
-    }
-
     /// Turns one window (`gaze` and `mask` histories, each `frames * side * side`, oldest frame
     /// first) into an attention heatmap in `out` (`out_side * out_side`).
     pub fn estimate(

@@ -176,11 +176,6 @@ impl Segmenter {
         )
     }
 
-    /// The predicted probabilities of the last frame, `seg * seg`.
-    pub fn probability(&self) -> &[f32] {
-        &self.probability
-    }
-
     /// Segments `frame` (u8, `frame_hw`) guided by `attention` (`seg * seg`, `None`: none
     /// available, use an all-zero map), writes the 0/1 mask of every predicted pixel into
     /// `mask` (`seg * seg`) and returns the target and the confidence result.
