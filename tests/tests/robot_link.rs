@@ -156,6 +156,9 @@ fn autostart_regulates_the_contact_force_to_the_set_point() {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let estimated_mean = mean(&estimated);
     let truth_mean = mean(&truth.iter().map(|t| t.contact_force_n).collect::<Vec<_>>());
+    eprintln!(
+        "mean force over 1 s of contact: estimated {estimated_mean:.3} N, true {truth_mean:.3} N, set point {setpoint_n} N"
+    );
     for (what, value) in [("estimated", estimated_mean), ("true", truth_mean)] {
         assert!(
             (value - setpoint_n).abs() <= 0.15 * setpoint_n,

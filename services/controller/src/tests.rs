@@ -6,7 +6,8 @@ use russ_robot::fri::{
     SafetyState, TimeStamp,
 };
 
-const HOME: [f64; 7] = [0.0, 0.5236, 0.0, -1.5708, 0.0, 1.0472, 0.0];
+/// The default home pose of robot-sim.
+const HOME: [f64; 7] = russ_config::DEFAULT_HOME_JOINT_RAD;
 
 fn monitoring(sequence: u32, state: SessionState, q: &[f64; 7]) -> Vec<u8> {
     let message = MonitoringMessage {

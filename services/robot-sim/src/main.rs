@@ -13,8 +13,8 @@ use russ_robot_sim::{CommandOutcome, RobotSim};
 use russ_service::Runtime;
 use std::io;
 use std::net::UdpSocket;
+use std::os::fd::AsRawFd;
 use std::process::ExitCode;
-use std::time::Duration;
 
 const NAME: &str = "robot-sim";
 /// Bad datagrams are reported at most this often.
@@ -42,6 +42,9 @@ fn run() -> Result<(), String> {
     let mut sim = RobotSim::new(&rt.config).map_err(|e| e.to_string())?;
     let socket =
         UdpSocket::bind(bind).map_err(|e| format!("cannot bind FRI address {bind}: {e}"))?;
+    socket
+        .set_nonblocking(true)
+        .map_err(|e| format!("cannot make the FRI socket non-blocking: {e}"))?;
     let truths = rt
         .ipc
         .value_publisher::<channels::ProbeTruths>()
@@ -55,6 +58,9 @@ fn run() -> Result<(), String> {
     let mut overruns = 0u64;
     let mut next_ns = monotonic_ns();
     while rt.running() {
+        // Replies that arrived while this process was not running still count as received
+        // before this tick, with the time they are read at.
+        drain_replies(&socket, &mut sim, &mut input, &mut bad);
         let now = monotonic_ns();
         let (message, change) = sim.tick(now);
         if let Some(change) = change {
@@ -71,48 +77,20 @@ fn run() -> Result<(), String> {
         rt.tick(None);
 
         next_ns += period_ns;
-        loop {
-            let now = monotonic_ns();
-            let Some(left) = next_ns.checked_sub(now).filter(|&l| l >= 1_000) else {
-                break;
-            };
-            // SO_RCVTIMEO: wake on a reply or at the next send time, whichever comes first.
-            if socket
-                .set_read_timeout(Some(Duration::from_nanos(left)))
-                .is_err()
-            {
-                break;
+        // Read replies as they arrive until the next send time, so their timing (which grades
+        // the link) is taken at arrival.
+        while let Some(left) = next_ns.checked_sub(monotonic_ns()).filter(|&l| l >= 1_000) {
+            if !wait_readable(&socket, left) {
+                continue;
             }
-            match socket.recv_from(&mut input) {
-                Ok((len, _)) => {
-                    let at = monotonic_ns();
-                    match sim.on_datagram(&input[..len], at) {
-                        Ok((outcome, change)) => {
-                            if let CommandOutcome::SafetyStop(reason) = outcome {
-                                println!("{NAME}: SAFETY STOP: {reason}");
-                            }
-                            if let Some(change) = change {
-                                println!("{NAME}: session {:?} -> {:?}", change.from, change.to);
-                            }
-                        }
-                        Err(e) => bad.note(at, &format!("bad command message: {e}")),
-                    }
-                }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        io::ErrorKind::WouldBlock
-                            | io::ErrorKind::TimedOut
-                            | io::ErrorKind::ConnectionRefused
-                            | io::ErrorKind::Interrupted
-                    ) => {}
-                Err(e) => bad.note(monotonic_ns(), &format!("socket: {e}")),
-            }
+            drain_replies(&socket, &mut sim, &mut input, &mut bad);
         }
-        // Far behind (the process was stopped): restart the schedule instead of bursting.
-        if monotonic_ns() > next_ns + 10 * period_ns {
+        // Behind by a whole period (the host did not run us in time): skip the missed sends
+        // instead of bursting them, as the robot's fixed-rate interpolator would.
+        let now = monotonic_ns();
+        if now >= next_ns + period_ns {
             overruns += 1;
-            next_ns = monotonic_ns();
+            next_ns = now;
         }
     }
     let step = sim.max_step();
@@ -134,6 +112,62 @@ fn run() -> Result<(), String> {
         sim.safety_state()
     );
     Ok(())
+}
+
+/// Feeds every queued datagram to the simulator, timestamped as it is read.
+fn drain_replies(
+    socket: &UdpSocket,
+    sim: &mut RobotSim,
+    input: &mut FriBuffer,
+    bad: &mut BadInput,
+) {
+    loop {
+        match socket.recv_from(input) {
+            Ok((len, _)) => {
+                let at = monotonic_ns();
+                match sim.on_datagram(&input[..len], at) {
+                    Ok((outcome, change)) => {
+                        if let CommandOutcome::SafetyStop(reason) = outcome {
+                            println!("{NAME}: SAFETY STOP: {reason}");
+                        }
+                        if let Some(change) = change {
+                            println!("{NAME}: session {:?} -> {:?}", change.from, change.to);
+                        }
+                    }
+                    Err(e) => bad.note(at, &format!("bad command message: {e}")),
+                }
+            }
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => return,
+            // ICMP from a send while the controller was not up: nothing to read.
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::ConnectionRefused | io::ErrorKind::Interrupted
+                ) => {}
+            Err(e) => {
+                bad.note(monotonic_ns(), &format!("socket: {e}"));
+                return;
+            }
+        }
+    }
+}
+
+/// Waits until `socket` is readable or `timeout_ns` passed; true when readable. `ppoll` takes
+/// a nanosecond timeout on a high-resolution timer (SO_RCVTIMEO and `poll` round to the
+/// scheduler tick or to milliseconds, far too coarse for a 1 ms period).
+fn wait_readable(socket: &UdpSocket, timeout_ns: u64) -> bool {
+    let mut fd = libc::pollfd {
+        fd: socket.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let timeout = libc::timespec {
+        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: one valid pollfd and a valid timespec for the duration of the call; no signal
+    // mask change.
+    unsafe { libc::ppoll(&mut fd, 1, &timeout, std::ptr::null()) > 0 }
 }
 
 /// Counts bad input and prints at most one line per second about it.

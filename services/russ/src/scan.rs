@@ -19,7 +19,8 @@ pub struct ScanArgs {
     pub action: ScanAction,
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
-    /// How long `status` waits for the controller's robot state, ms.
+    /// How long to wait for the controller's robot state (and, for start and stop, for it to
+    /// show the request took effect), ms.
     #[arg(long, global = true, default_value_t = 1000)]
     pub wait_ms: u64,
 }
@@ -38,8 +39,8 @@ pub fn run(args: &ScanArgs, domain: &Domain) -> Result<(), String> {
     let ipc = Ipc::open(&format!("russ-scan-{}", std::process::id()), domain)
         .map_err(|e| e.to_string())?;
     match args.action {
-        ScanAction::Start => request(&ipc, REQUEST_START, domain),
-        ScanAction::Stop => request(&ipc, REQUEST_STOP, domain),
+        ScanAction::Start => request(&ipc, REQUEST_START, args.wait_ms, domain),
+        ScanAction::Stop => request(&ipc, REQUEST_STOP, args.wait_ms, domain),
         ScanAction::Status => {
             let states = ipc
                 .value_subscriber::<channels::RobotStates>()
@@ -63,7 +64,12 @@ pub fn run(args: &ScanArgs, domain: &Domain) -> Result<(), String> {
     }
 }
 
-fn request(ipc: &Ipc, kind: u8, domain: &Domain) -> Result<(), String> {
+/// Sends the request and waits, with the publisher alive, until the controller's state shows
+/// it took effect: a publisher that goes away at once can take its undelivered sample with it.
+fn request(ipc: &Ipc, kind: u8, wait_ms: u64, domain: &Domain) -> Result<(), String> {
+    let states = ipc
+        .value_subscriber::<channels::RobotStates>()
+        .map_err(|e| e.to_string())?;
     let requests = ipc
         .value_publisher::<channels::ScanRequests>()
         .map_err(|e| e.to_string())?;
@@ -79,15 +85,30 @@ fn request(ipc: &Ipc, kind: u8, domain: &Domain) -> Result<(), String> {
             domain.name()
         ));
     }
-    println!(
-        "scan {} requested",
-        if kind == REQUEST_START {
-            "start"
-        } else {
-            "stop"
+    let took_effect = |phase: ScanPhase| match kind {
+        REQUEST_START => !matches!(phase, ScanPhase::Idle | ScanPhase::Done),
+        _ => matches!(phase, ScanPhase::Retract | ScanPhase::Done),
+    };
+    let what = if kind == REQUEST_START {
+        "start"
+    } else {
+        "stop"
+    };
+    let deadline = Instant::now() + Duration::from_millis(wait_ms);
+    while Instant::now() < deadline {
+        while let Some(state) = states.receive().map_err(|e| e.to_string())? {
+            if let Some(phase) = ScanPhase::from_code(state.scan_state)
+                && took_effect(phase)
+            {
+                println!("scan {what}: phase {}", phase.name());
+                return Ok(());
+            }
         }
-    );
-    Ok(())
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Err(format!(
+        "scan {what} sent, but the controller's state did not change within {wait_ms} ms"
+    ))
 }
 
 /// The state as the lines `russ scan status` prints.
