@@ -190,7 +190,8 @@ fn centring_and_confidence_correction_move_the_probe_the_right_way() {
     let end = sim.tip();
     let moved_in_probe =
         start.rotation.inverse() * (end.translation.vector - start.translation.vector);
-    assert!(moved_in_probe.x < -5e-4, "v_x = -k_x e_x: {moved_in_probe}");
+    // The probe moves toward the target (image x runs along probe +x).
+    assert!(moved_in_probe.x > 5e-4, "v_x = k_x e_x: {moved_in_probe}");
     // Rotation about probe +y by a positive angle.
     let turn = (start.rotation.inverse() * end.rotation).scaled_axis();
     assert!(turn.y > 0.005, "{turn}");

@@ -6,7 +6,7 @@
 //! 1. re-seeds its command from the measured joints when the FRI session state changed;
 //! 2. estimates the contact force from the external joint torques (`F = pinv(J^T) tau_ext`,
 //!    low-passed) and retracts when it exceeds the ceiling;
-//! 3. computes a probe-frame twist from the scan phase: centring `v_x = -k_x e_x`, orientation
+//! 3. computes a probe-frame twist from the scan phase: centring `v_x = k_x e_x` (toward the target), orientation
 //!    `w_y = k_theta atan(d_c / R)` (visual servoing: a rate, not a jump), admittance
 //!    `v_z = a (F_set - F)` and the advance `v_y`; without fresh vision x, y and the rotation
 //!    are held while the force loop goes on;
@@ -354,7 +354,10 @@ impl Controller {
                 twist.linear.z = self.force_speed(p.force_setpoint_n);
                 match vision {
                     Some(v) => {
-                        let lateral = -p.k_x_per_s * v.lateral_error_m;
+                        // Image columns run along probe +x, so a target at +x is reached by
+                        // moving the probe toward +x: `v_x = +k_x e_x`. (DESIGN.md writes
+                        // `-k_x e_x`, which with this axis convention drives the vessel away.)
+                        let lateral = p.k_x_per_s * v.lateral_error_m;
                         twist.linear.x =
                             lateral.clamp(-p.max_lateral_speed_m_s, p.max_lateral_speed_m_s);
                         let theta_c = (v.confidence_offset_m / p.confidence_radius_m).atan();

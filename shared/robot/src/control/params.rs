@@ -10,7 +10,7 @@ use serde::Deserialize;
 pub struct ControlParams {
     /// Control period: the FRI send period times the receive multiplier, s.
     pub cycle_s: f64,
-    /// Centring gain `k_x` of `v_x = -k_x e_x`, 1/s.
+    /// Centring gain `k_x` of `v_x = k_x e_x` (probe moves toward the target), 1/s.
     pub k_x_per_s: f64,
     /// Largest centring speed, m/s.
     pub max_lateral_speed_m_s: f64,
