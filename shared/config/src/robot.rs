@@ -3,7 +3,7 @@
 
 use russ_core::validate::{Problems, Validate, key};
 use russ_robot::control::ControlParams;
-use russ_robot::kinematics::{IkParams, JOINT_POSITION_LIMITS_RAD, ToolParams};
+use russ_robot::kinematics::JOINT_POSITION_LIMITS_RAD;
 use russ_robot::session::RobotSessionParams;
 use serde::Deserialize;
 use std::net::SocketAddr;
@@ -11,8 +11,7 @@ use std::net::SocketAddr;
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RobotSection {
-    pub tool: ToolParams,
-    pub ik: IkParams,
+    /// Control laws, guards, and the tool and IK they use (`[robot.control.tool]`, `[robot.control.ik]`).
     pub control: ControlParams,
     /// The simulated robot's FRI session behaviour (robot-sim only).
     pub session: RobotSessionParams,
@@ -26,8 +25,6 @@ pub struct RobotSection {
 
 impl Validate for RobotSection {
     fn validate(&self, at: &str, p: &mut Problems) {
-        self.tool.validate(&key(at, "tool"), p);
-        self.ik.validate(&key(at, "ik"), p);
         self.control.validate(&key(at, "control"), p);
         self.session.validate(&key(at, "session"), p);
         self.link.validate(&key(at, "link"), p);
