@@ -44,6 +44,14 @@ autostart_scan = {autostart}
 # Tests share two cores with other jobs: stay on the normal scheduler.
 realtime_priority = 0
 lock_memory = false
+
+# On a shared 2-core machine the client is often descheduled for a few ms; grade the link
+# leniently so these tests check force regulation and recovery, not the host's scheduler. A
+# 200 ms stall still misses every reply in the 64-reply window and drops the session.
+[robot.session]
+reply_deadline_ms = 20.0
+bad_replies_for_fair = 16
+bad_replies_for_poor = 32
 "#
         )
         .expect("write config");
