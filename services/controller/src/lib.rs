@@ -379,16 +379,7 @@ impl LoopStats {
     }
 
     fn row(name: &str, h: &Histogram<u64>) -> LatencyRow {
-        LatencyRow {
-            name: fixed_name(name),
-            count: h.len(),
-            p50_ns: h.value_at_quantile(0.50),
-            p90_ns: h.value_at_quantile(0.90),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
-            max_ns: h.max(),
-            misses: 0,
-        }
+        LatencyRow::from_histogram(name, h, 0)
     }
 
     /// The three rows as a latency snapshot of `process`.

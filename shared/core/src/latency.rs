@@ -47,17 +47,7 @@ impl Series {
     }
 
     fn row(&self, name: &str) -> LatencyRow {
-        let h = &self.histogram;
-        LatencyRow {
-            name: fixed_name(name),
-            count: h.len(),
-            p50_ns: h.value_at_quantile(0.50),
-            p90_ns: h.value_at_quantile(0.90),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
-            max_ns: h.max(),
-            misses: self.misses,
-        }
+        LatencyRow::from_histogram(name, &self.histogram, self.misses)
     }
 }
 
@@ -180,6 +170,22 @@ pub struct LatencyRow {
     pub max_ns: u64,
     /// Values over the budget (only counted for since-capture and end-to-end rows).
     pub misses: u64,
+}
+
+impl LatencyRow {
+    /// The row for a histogram of nanoseconds.
+    pub fn from_histogram(name: &str, h: &Histogram<u64>, misses: u64) -> Self {
+        LatencyRow {
+            name: fixed_name(name),
+            count: h.len(),
+            p50_ns: h.value_at_quantile(0.50),
+            p90_ns: h.value_at_quantile(0.90),
+            p99_ns: h.value_at_quantile(0.99),
+            p999_ns: h.value_at_quantile(0.999),
+            max_ns: h.max(),
+            misses,
+        }
+    }
 }
 
 /// The latency table of one process, as published on the latency channel.
