@@ -27,13 +27,17 @@ pub fn bin(name: &str) -> PathBuf {
     path
 }
 
+/// Every test domain starts with this, so `scripts/test` can remove what killed test processes
+/// leave in shared memory (files named `russ_test-...`).
+pub const TEST_DOMAIN_PREFIX: &str = "test-";
+
 /// A unique iceoryx2 domain for one test, so parallel tests never share services.
 pub fn unique_domain(tag: &str) -> String {
     use std::sync::atomic::{AtomicU32, Ordering};
     static N: AtomicU32 = AtomicU32::new(0);
+    let tag: String = tag.chars().take(10).collect();
     format!(
-        "t{}{}{}",
-        tag,
+        "{TEST_DOMAIN_PREFIX}{tag}{}-{}",
         std::process::id(),
         N.fetch_add(1, Ordering::Relaxed)
     )
