@@ -1,11 +1,16 @@
-"""Trains the lite gaze-guided segmenter or the lite image-only U-Net on usgra-seg, then exports it
-to ONNX with its fixture and manifest entry.
+"""Trains the lite gaze-guided segmenter or the lite image-only U-Net on usgra-seg and, with
+--sim, on a `russ dataset sim` folder too, then exports it to ONNX with its fixture and manifest
+entry.
 
-    .venv/bin/python train_segmenter.py --model segmenter --data ../../../shared/data/usgra-seg
-    .venv/bin/python train_segmenter.py --model unet --data ../../../shared/data/usgra-seg
+    .venv/bin/python train_segmenter.py --model segmenter --data ../../../shared/data/usgra-seg --sim /work/data/sim-train
+    .venv/bin/python train_segmenter.py --model unet --data ../../../shared/data/usgra-seg --sim /work/data/sim-train
 
-Images are resized to 128x128. The validation split is fixed (frames sorted by id, every 5th);
-it is never trained on, and the reported Dice is the last epoch's (no model selection on it).
+Images are resized to 128x128. Held out, never trained on: the real frames sorted by id, every
+5th (20 %), and the last quarter of the simulated volunteers (at least one; of 8: 6 and 7, the
+default of `russ eval seg --holdout-volunteers`). The reported Dice is the last epoch's (no model
+selection on it), real and simulated separately, and per-instance per vessel class: each
+validation vessel instance is the target; the segmenter gets its pseudo heatmap, the U-Net only
+the image (it cannot choose a vessel, which is the point of the comparison).
 Loss: Dice + BCE; Adam. One torch thread, so other work on the machine keeps its cores.
 """
 
@@ -57,22 +62,33 @@ def batches(samples: list[data.Sample], batch: int, rng: np.random.Generator, gu
         yield inputs, target
 
 
-def evaluate(model: torch.nn.Module, samples: list[data.Sample], guided: bool) -> float:
+def evaluate(model: torch.nn.Module, samples: list[data.Sample], guided: bool) -> dict[str, float]:
+    """Mean Dice over `samples` ("all") and per vessel class of the target (simulated data)."""
     model.eval()
-    scores = []
+    scores: dict[str, list[float]] = {"all": []}
     with torch.no_grad():
         for s in samples:
             image = torch.from_numpy(s.image)[None, None]
             inputs = (image, torch.from_numpy(s.heatmap)[None, None]) if guided else (image,)
-            scores.append(dice_score(model(*inputs)[0, 0].numpy(), s.target))
+            score = dice_score(model(*inputs)[0, 0].numpy(), s.target)
+            scores["all"].append(score)
+            if s.vessel_id > 0:
+                scores.setdefault(data.VESSEL_NAMES[s.vessel_id], []).append(score)
     model.train()
-    return float(np.mean(scores))
+    return {k: float(np.mean(v)) for k, v in scores.items()}
+
+
+def describe(scores: dict[str, float]) -> str:
+    return " ".join(f"{k} {v:.3f}" for k, v in scores.items())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", choices=["segmenter", "unet"], required=True)
     parser.add_argument("--data", type=Path, required=True, help="usgra-seg folder (images/, masks/)")
+    parser.add_argument("--sim", type=Path, help="`russ dataset sim` folder; its last quarter of volunteers is held out")
+    parser.add_argument("--sim-every", type=int, default=4, help="train on every n-th simulated frame")
+    parser.add_argument("--sim-val-every", type=int, default=8, help="validate on every n-th held-out frame")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (paper: 1e-5 at full size)")
@@ -87,12 +103,25 @@ def main() -> None:
     started = time.monotonic()
 
     train_frames, val_frames = data.split(data.load_usgra_seg(args.data, SIZE))
+    real_train_count = len(train_frames)
+    # Per-instance validation for both models: the instance is the target.
+    val_sets = {"real": data.SegmentationSamples(val_frames, guided=True).validation()}
+    sim_note = ""
+    if args.sim is not None:
+        volunteers = len(data.read_index(args.sim)["volunteers"])
+        held = data.holdout_volunteers(volunteers)
+        sim_train = data.load_sim(args.sim, SIZE, set(range(volunteers)) - set(held), args.sim_every)
+        sim_val = data.load_sim(args.sim, SIZE, set(held), args.sim_val_every)
+        train_frames = train_frames + sim_train
+        val_sets["sim"] = data.SegmentationSamples(sim_val, guided=True).validation()
+        sim_note = (f"; sim {args.sim.name}: {len(sim_train)} frames (1 in {args.sim_every}) of volunteers "
+                    f"0-{held[0] - 1}, held out volunteers {held} ({len(sim_val)} frames, 1 in {args.sim_val_every}, "
+                    f"{len(val_sets['sim'])} instances)")
     train = data.SegmentationSamples(train_frames, guided)
-    val_samples = data.SegmentationSamples(val_frames, guided).validation()
     model = segmenter.lite() if guided else unet.lite()
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
-    print(f"{args.model}: {len(train_frames)} training frames, {len(val_frames)} validation frames "
-          f"({len(val_samples)} validation samples)", flush=True)
+    print(f"{args.model}: {real_train_count} real + {len(train_frames) - real_train_count} simulated training "
+          f"frames; validation instances: " + ", ".join(f"{k} {len(v)}" for k, v in val_sets.items()), flush=True)
 
     epochs_done = 0
     for epoch in range(args.epochs):
@@ -107,27 +136,28 @@ def main() -> None:
         epochs_done = epoch + 1
         elapsed = (time.monotonic() - started) / 60
         line = f"epoch {epochs_done:3d}  loss {np.mean(losses):.4f}  {elapsed:.1f} min"
-        if epochs_done % 5 == 0 or epochs_done == args.epochs:
-            line += f"  val dice {evaluate(model, val_samples, guided):.4f}"
+        if epochs_done % 5 == 0:
+            for name, samples in val_sets.items():
+                line += f"  val {name}: {describe(evaluate(model, samples, guided))}"
         print(line, flush=True)
         if elapsed > args.max_minutes:
             print(f"stopping: over {args.max_minutes} minutes", flush=True)
             break
 
     minutes = (time.monotonic() - started) / 60
-    val_dice = evaluate(model, val_samples, guided)
+    results = {name: evaluate(model, samples, guided) for name, samples in val_sets.items()}
+    # Every vessel of the frame as the target (the segmenter with an all-zero heatmap).
+    all_vessels = evaluate(model, data.SegmentationSamples(val_frames, guided=False).validation(), guided)["all"]
+    val_dice = results["real"]["all"]
+    guidance = "its pseudo heatmap" if guided else "the image only"
     notes = (f"{epochs_done} epochs, batch {args.batch}, Adam lr {args.lr}, Dice+BCE, seed {args.seed}, "
-             f"{minutes:.1f} min on 1 CPU thread; validation: frames sorted by id, every 5th "
-             f"({len(val_frames)} frames, {len(val_samples)} samples), never trained on")
-    if guided:
-        all_vessels = data.SegmentationSamples(val_frames, guided=False).validation()
-        zero_dice = evaluate(model, all_vessels, guided)
-        notes += (f"; validation_dice: target vessel with a pseudo heatmap; "
-                  f"with an all-zero heatmap (every vessel) Dice {zero_dice:.3f}")
-        print(f"val dice with zero heatmap (all vessels): {zero_dice:.4f}")
-    else:
-        notes += "; validation_dice: every vessel, image only"
-    print(f"final val dice {val_dice:.4f}; {minutes:.1f} min", flush=True)
+             f"{minutes:.1f} min on 1 CPU thread; {real_train_count} real training frames{sim_note}; "
+             f"real validation: frames sorted by id, every 5th ({len(val_frames)} frames, "
+             f"{len(val_sets['real'])} instances), never trained on; validation_dice: real, per instance "
+             f"(target = one vessel instance, given {guidance}); " +
+             "; ".join(f"{name} per instance: {describe(r)}" for name, r in results.items()) +
+             f"; real, every vessel as target{' (all-zero heatmap)' if guided else ''}: {all_vessels:.3f}")
+    print(notes, flush=True)
 
     RUNS.mkdir(exist_ok=True)
     torch.save(model.state_dict(), RUNS / f"{args.model}-lite.pt")
@@ -137,7 +167,8 @@ def main() -> None:
         role="segmenter" if guided else "unet_baseline",
         variant="lite",
         trained=True,
-        training_data="usgra-seg (github tmkand/usgra-seg, commit 66dc77d, CC-BY 4.0), 128x128, label 2 instances",
+        training_data="usgra-seg (github tmkand/usgra-seg, commit 66dc77d, CC-BY 4.0), 128x128, label 2 instances"
+        + (f" + russ dataset sim {args.sim.name} (seed {data.read_index(args.sim)['seed']})" if args.sim else ""),
         notes=notes,
         inputs=[Tensor("image", img), Tensor("heatmap", img)] if guided else [Tensor("image", img)],
         outputs=[Tensor("mask", img)],

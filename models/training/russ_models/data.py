@@ -4,11 +4,12 @@ A loader yields `Frame`s: one resized B-mode image with its vessel instances (on
 per vessel). `SegmentationSamples` turns frames into training samples: one sample per vessel
 instance with a pseudo attention heatmap (target: that vessel), plus frames without a heatmap
 (target: every vessel) -- 10 % of the instance samples are switched to an all-zero heatmap, as
-in the paper. A loader for the simulated datasets of `russ dataset sim` only has to produce
-`Frame`s too (add a `load_sim(path, size)` next to `load_usgra_seg`).
+in the paper. `load_usgra_seg` reads the real images, `load_sim` the simulated datasets of
+`russ dataset sim` (shared/sim/DATASET.md); both yield `Frame`s.
 """
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,11 +26,22 @@ VALIDATION_EVERY = 5
 NO_HEATMAP_FRACTION = 0.10
 
 
+# Simulated vessel ids (DATASET.md): 1 superficial, 2 deep, 3 branch of 1. 0 = unknown (real data).
+VESSEL_NAMES = {0: "vessel", 1: "superficial", 2: "deep", 3: "branch"}
+
+
 @dataclass
 class Frame:
     frame_id: str
     image: np.ndarray  # [size, size] float32 in [0, 1]
     instances: list[np.ndarray]  # each [size, size] float32 in {0, 1}
+    # Vessel id of each instance (VESSEL_NAMES); all 0 for the real data, whose labels do not
+    # say which vessel an instance is.
+    vessel_ids: list[int] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.vessel_ids:
+            self.vessel_ids = [0] * len(self.instances)
 
     @property
     def all_vessels(self) -> np.ndarray:
@@ -60,6 +72,68 @@ def load_usgra_seg(root: Path, size: int) -> list[Frame]:
     return frames
 
 
+def holdout_volunteers(count: int) -> list[int]:
+    """The simulated volunteers never trained on: the last quarter, at least one (of 8: 6 and 7).
+    The same rule is `russ eval seg --holdout-volunteers`' default."""
+    if count < 2:
+        raise ValueError(f"a simulated dataset needs at least 2 volunteers to hold one out, it has {count}")
+    held = max(1, count // 4)
+    return list(range(count - held, count))
+
+
+def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
+    """[N, H, W] uint8 -> [N, size, size] float32 in [0, 1], bilinear (PIL, as for the real data)."""
+    return np.stack(
+        [np.asarray(Image.fromarray(f).resize((size, size), Image.BILINEAR), dtype=np.float32) / 255.0 for f in frames]
+    )
+
+
+def resize_masks(masks: np.ndarray, size: int) -> np.ndarray:
+    """[..., H, W] 0/1 masks -> [..., size, size] float32, nearest (PIL's pixel-centre rule)."""
+    h, w = masks.shape[-2:]
+    rows = np.minimum(((np.arange(size) + 0.5) * h / size).astype(int), h - 1)
+    cols = np.minimum(((np.arange(size) + 0.5) * w / size).astype(int), w - 1)
+    return (masks[..., rows[:, None], cols[None, :]] > 0).astype(np.float32)
+
+
+def read_index(root: Path) -> dict:
+    index_path = root / "index.json"
+    if not index_path.exists():
+        raise FileNotFoundError(f"{index_path} not found: not a `russ dataset sim` folder")
+    index = json.loads(index_path.read_text())
+    if index.get("format") != "russ-sim-dataset" or index.get("format_version") != 1:
+        raise ValueError(f"{index_path}: format {index.get('format')!r} v{index.get('format_version')}, "
+                         "expected 'russ-sim-dataset' v1")
+    return index
+
+
+def load_sim(root: Path, size: int, volunteers: set[int], every: int = 4) -> list[Frame]:
+    """Reads the sweeps of the given volunteers of a `russ dataset sim` folder, keeping every
+    `every`-th frame (consecutive frames are nearly identical; this keeps the simulated data from
+    swamping the real data). Frames are resized bilinearly, masks nearest; each vessel in view
+    (>= MIN_INSTANCE_PX at `size`) is one instance, the branch (vessel 3) one of its own."""
+    index = read_index(root)
+    frames = []
+    for sweep in index["sweeps"]:
+        if sweep["volunteer"] not in volunteers:
+            continue
+        images = np.load(root / sweep["frames_file"], mmap_mode="r")[::every]
+        masks = np.load(root / sweep["masks_file"], mmap_mode="r")[::every]
+        small_images = resize_frames(np.asarray(images), size)
+        small_masks = resize_masks(np.asarray(masks), size)
+        for i, (image, vessel_masks) in enumerate(zip(small_images, small_masks)):
+            instances, ids = [], []
+            for vessel_id, mask in zip(sweep["vessel_ids"], vessel_masks):
+                if mask.sum() >= MIN_INSTANCE_PX:
+                    instances.append(mask)
+                    ids.append(int(vessel_id))
+            frame_id = f"sim-v{sweep['volunteer']:03d}-s{sweep['sweep']:02d}-{i * every:05d}"
+            frames.append(Frame(frame_id, image, instances, ids))
+    if not frames:
+        raise ValueError(f"{root}: no sweeps of volunteers {sorted(volunteers)}")
+    return frames
+
+
 def split(frames: list[Frame]) -> tuple[list[Frame], list[Frame]]:
     """Fixed split: frames sorted by id; position i validates iff i % 5 == 4 (20 %)."""
     ordered = sorted(frames, key=lambda f: f.frame_id)
@@ -73,6 +147,8 @@ class Sample:
     image: np.ndarray
     heatmap: np.ndarray
     target: np.ndarray
+    # Vessel id of the target instance (VESSEL_NAMES); -1 when the target is every vessel.
+    vessel_id: int = -1
 
 
 class SegmentationSamples:
@@ -93,12 +169,12 @@ class SegmentationSamples:
             if not self.guided or not frame.instances:
                 samples.append(Sample(frame.image, zero, frame.all_vessels))
                 continue
-            for instance in frame.instances:
+            for instance, vessel_id in zip(frame.instances, frame.vessel_ids):
                 if rng.random() < NO_HEATMAP_FRACTION:
                     samples.append(Sample(frame.image, zero, frame.all_vessels))
                 else:
                     heat = pseudo_heatmap(instance, frame.image.shape[0], rng)
-                    samples.append(Sample(frame.image, heat, instance))
+                    samples.append(Sample(frame.image, heat, instance, vessel_id))
         return samples
 
     def validation(self, seed: int = 1234) -> list[Sample]:
@@ -111,6 +187,7 @@ class SegmentationSamples:
             if not self.guided:
                 samples.append(Sample(frame.image, zero, frame.all_vessels))
                 continue
-            for instance in frame.instances:
-                samples.append(Sample(frame.image, pseudo_heatmap(instance, frame.image.shape[0], rng), instance))
+            for instance, vessel_id in zip(frame.instances, frame.vessel_ids):
+                heat = pseudo_heatmap(instance, frame.image.shape[0], rng)
+                samples.append(Sample(frame.image, heat, instance, vessel_id))
         return samples

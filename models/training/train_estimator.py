@@ -1,0 +1,208 @@
+"""Trains the lite intention estimator on the simulated gaze recordings of a `russ dataset sim
+--gaze-recordings R` folder, through the frozen lite segmenter (paper sec. III-B, IV-A), then
+exports it to ONNX with its fixture and manifest entry.
+
+    .venv/bin/python train_estimator.py --sim /work/data/sim-train
+
+The segmenter (runs/segmenter-lite.pt, from train_segmenter.py) is frozen: the estimator's
+attention (64x64, bilinearly upsampled to 128) is the segmenter's heatmap input, and the loss is
+Dice + BCE of the segmenter's mask of frame t against the vessel the operator intends at t.
+Mask histories are drawn per window from the paper's mix: perfect (the intended vessel's labels),
+imperfect (the frozen segmenter's masks from the unprocessed gaze heatmaps) and blank (zeros).
+
+Held out, never trained on: the last quarter of the simulated volunteers (of 8: 6 and 7). The
+validation runs the loop as the live system does: each held-out recording frame by frame, the
+mask history fed back from the segmenter's own masks; its Dice (the last epoch's, no model
+selection) is compared with the segmenter given the raw gaze heatmap and given the pseudo heatmap
+of the intended vessel, on the same frames. One torch thread.
+"""
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from russ_models import data, estimator, recordings, segmenter
+from russ_models.export import Entry, Tensor, export
+from russ_models.heatmap import pseudo_heatmap
+from russ_models.recordings import BLANK, HISTORY_FRAMES, HISTORY_SIZE, IMPERFECT, PERFECT
+from train_segmenter import RUNS, dice_loss, dice_score
+
+
+def training_windows(recs: list[recordings.Recording], stride: int) -> list[tuple[int, int]]:
+    """(recording, frame) pairs every `stride` frames whose intended vessel is in view."""
+    pairs = []
+    for i, rec in enumerate(recs):
+        for t in range(0, rec.frames, stride):
+            if rec.target(t).sum() >= data.MIN_INSTANCE_PX:
+                pairs.append((i, t))
+    return pairs
+
+
+def batch(recs, pairs, rng: np.random.Generator):
+    """Stacked tensors of the windows `pairs`, each with a mask history kind drawn from the mix
+    and a random horizontal flip (of every input and the target alike)."""
+    gaze, masks, images, targets = [], [], [], []
+    for i, t in pairs:
+        rec = recs[i]
+        kinds = [PERFECT, BLANK] + ([IMPERFECT] if rec.imperfect is not None else [])
+        g, m = recordings.window(rec, t, kinds[rng.integers(len(kinds))])
+        image, target = rec.sweep.images[t], rec.target(t)
+        if rng.random() < 0.5:
+            g, m, image, target = g[..., ::-1], m[..., ::-1], image[:, ::-1], target[:, ::-1]
+        gaze.append(g)
+        masks.append(m)
+        images.append(image)
+        targets.append(target)
+
+    def stack(arrays):
+        return torch.from_numpy(np.ascontiguousarray(np.stack(arrays)[:, None], dtype=np.float32))
+
+    return stack(gaze), stack(masks), stack(images), stack(targets)
+
+
+def closed_loop(est, seg, rec: recordings.Recording, rng: np.random.Generator, every: int) -> dict[str, list[float]]:
+    """Runs one recording as the live system does; Dice per scored frame (every `every`-th with
+    the intended vessel in view) of the segmenter given the estimated attention, the raw gaze
+    heatmap, and the pseudo heatmap of the intended vessel."""
+    gaze_ring = torch.zeros(1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
+    mask_ring = torch.zeros_like(gaze_ring)
+    previous_mask = torch.zeros(HISTORY_SIZE, HISTORY_SIZE)
+    scores = {"estimated": [], "raw gaze": [], "pseudo": []}
+    with torch.no_grad():
+        for t in range(rec.frames):
+            gaze = torch.from_numpy(rec.gaze[t].astype(np.float32) / 255.0)
+            gaze_ring = torch.roll(gaze_ring, -1, dims=2)
+            mask_ring = torch.roll(mask_ring, -1, dims=2)
+            gaze_ring[0, 0, -1] = gaze
+            mask_ring[0, 0, -1] = previous_mask
+            image = torch.from_numpy(rec.sweep.images[t])[None, None]
+            mask = seg(image, recordings.upsample(est(gaze_ring, mask_ring)))[0, 0]
+            previous_mask = torch.from_numpy(recordings.halve((mask > 0.5).numpy()))
+            target = rec.target(t)
+            if t % every or target.sum() < data.MIN_INSTANCE_PX:
+                continue
+            raw = seg(image, recordings.upsample(gaze[None, None]))[0, 0]
+            pseudo = torch.from_numpy(pseudo_heatmap(target, recordings.SEGMENTER_SIZE, rng))[None, None]
+            scores["estimated"].append(dice_score(mask.numpy(), target))
+            scores["raw gaze"].append(dice_score(raw.numpy(), target))
+            scores["pseudo"].append(dice_score(seg(image, pseudo)[0, 0].numpy(), target))
+    return scores
+
+
+def validate(est, seg, recs, every: int) -> dict[str, float]:
+    est.eval()
+    rng = np.random.default_rng(1234)
+    totals: dict[str, list[float]] = {}
+    for rec in recs:
+        for name, values in closed_loop(est, seg, rec, rng, every).items():
+            totals.setdefault(name, []).extend(values)
+    est.train()
+    return {name: float(np.mean(v)) for name, v in totals.items()} | {"frames": len(totals["estimated"])}
+
+
+def describe(scores: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.3f}" if k != "frames" else f"{v} frames" for k, v in scores.items())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sim", type=Path, required=True, help="`russ dataset sim` folder with gaze recordings")
+    parser.add_argument("--segmenter", type=Path, default=RUNS / "segmenter-lite.pt", help="frozen segmenter weights")
+    parser.add_argument("--recordings-per-sweep", type=int, default=4, help="training recordings used per sweep")
+    parser.add_argument("--imperfect-per-sweep", type=int, default=1,
+                        help="recordings per sweep whose imperfect (raw-gaze) masks are precomputed")
+    parser.add_argument("--stride", type=int, default=3, help="training windows every n frames")
+    parser.add_argument("--val-recordings-per-sweep", type=int, default=1)
+    parser.add_argument("--val-every", type=int, default=4, help="score every n-th frame of the closed loop")
+    parser.add_argument("--epochs", type=int, default=3)
+    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-minutes", type=float, default=30.0, help="stop training after this many minutes")
+    args = parser.parse_args()
+
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    started = time.monotonic()
+
+    seg = segmenter.lite()
+    seg.load_state_dict(torch.load(args.segmenter, weights_only=True))
+    seg.eval()
+    for p in seg.parameters():
+        p.requires_grad_(False)
+
+    volunteers = len(data.read_index(args.sim)["volunteers"])
+    held = data.holdout_volunteers(volunteers)
+    train_recs = recordings.load_recordings(args.sim, set(range(volunteers)) - set(held), args.recordings_per_sweep)
+    val_recs = recordings.load_recordings(args.sim, set(held), args.val_recordings_per_sweep)
+    for rec in train_recs:
+        if rec.index < args.imperfect_per_sweep:
+            recordings.precompute_imperfect(rec, seg)
+    pairs = training_windows(train_recs, args.stride)
+    print(f"estimator: {len(train_recs)} training recordings ({len(pairs)} windows), {len(val_recs)} held-out "
+          f"recordings of volunteers {held}; imperfect masks of {sum(r.imperfect is not None for r in train_recs)} "
+          f"recordings; {(time.monotonic() - started) / 60:.1f} min", flush=True)
+
+    est = estimator.lite()
+    optimiser = torch.optim.Adam(est.parameters(), lr=args.lr)
+    epochs_done, steps = 0, 0
+    stopped = False
+    for epoch in range(args.epochs):
+        losses = []
+        order = rng.permutation(len(pairs))
+        for start in range(0, len(order), args.batch):
+            gaze, masks, image, target = batch(train_recs, [pairs[i] for i in order[start : start + args.batch]], rng)
+            pred = seg(image, recordings.upsample(est(gaze, masks)))
+            loss = dice_loss(pred, target) + F.binary_cross_entropy(pred, target)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+            steps += 1
+            if steps % 100 == 0:
+                print(f"  step {steps}  loss {np.mean(losses[-100:]):.4f}  "
+                      f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
+            if (time.monotonic() - started) / 60 > args.max_minutes:
+                stopped = True
+                break
+        epochs_done = epoch + 1
+        print(f"epoch {epochs_done}  loss {np.mean(losses):.4f}  {(time.monotonic() - started) / 60:.1f} min",
+              flush=True)
+        if stopped:
+            print(f"stopping: over {args.max_minutes} minutes (epoch {epochs_done} partial)", flush=True)
+            break
+    train_minutes = (time.monotonic() - started) / 60
+
+    scores = validate(est, seg, val_recs, args.val_every)
+    print(f"held-out closed loop: {describe(scores)}", flush=True)
+    notes = (f"{epochs_done} epochs{' (last partial)' if stopped else ''}, {steps} steps of batch {args.batch}, "
+             f"Adam lr {args.lr}, Dice+BCE through the frozen segmenter-lite, seed {args.seed}, "
+             f"{train_minutes:.1f} min on 1 CPU thread (with loading); {len(train_recs)} recordings of volunteers "
+             f"0-{held[0] - 1}, windows every {args.stride} frames ({len(pairs)}), mask histories perfect/imperfect/"
+             f"blank (imperfect precomputed for {args.imperfect_per_sweep} recording(s) per sweep); "
+             f"validation_dice: held-out volunteers {held}, {len(val_recs)} recordings run closed loop "
+             f"(fed-back masks), 1 in {args.val_every} frames with the intended vessel in view; "
+             f"on the same frames the segmenter with: {describe(scores)}")
+    hist = (1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
+    torch.save(est.state_dict(), RUNS / "estimator-lite.pt")
+    entry = Entry(
+        name="estimator-lite",
+        role="estimator",
+        variant="lite",
+        trained=True,
+        training_data=f"russ dataset sim {args.sim.name} (seed {data.read_index(args.sim)['seed']}), gaze recordings",
+        notes=notes,
+        inputs=[Tensor("gaze_history", hist), Tensor("mask_history", hist)],
+        outputs=[Tensor("attention", (1, 1, HISTORY_SIZE, HISTORY_SIZE))],
+        validation_dice=scores["estimated"],
+    )
+    export(est, entry, write_fixture=True)
+
+
+if __name__ == "__main__":
+    main()
