@@ -55,7 +55,7 @@ enum Cmd {
     Sim(russ::sim_cmd::SimCmd),
     /// Datasets (`russ dataset sim`).
     #[command(subcommand)]
-    Dataset(russ::sim_cmd::DatasetCmd),
+    Dataset(russ::dataset_cmd::DatasetCmd),
 }
 
 fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), String> {
@@ -78,7 +78,7 @@ fn run(cli: Cli) -> Result<(), String> {
             load(args.config.clone()).and_then(|(_, _, d)| russ::scan::run(&args, &d))
         }
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
-        Cmd::Dataset(cmd) => russ::sim_cmd::run_dataset(cmd),
+        Cmd::Dataset(cmd) => russ::dataset_cmd::run_dataset(cmd),
         Cmd::Check { config } => {
             let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
             println!("{}: ok ({} services)", config.display(), cfg.services.len());

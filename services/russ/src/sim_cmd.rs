@@ -1,11 +1,9 @@
-//! `russ sim compare` and `russ dataset sim`: the simulator's realism check and dataset writer.
+//! `russ sim compare`: the simulator's realism check against real B-mode images.
 
 use clap::{Args, Subcommand};
 use russ_config::SystemConfig;
 use russ_sim::compare::{CompareOptions, CompareReport, SpeckleStats, compare};
-use russ_sim::dataset::write_sim_dataset;
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// `russ sim ...`
 #[derive(Debug, Subcommand)]
@@ -29,27 +27,6 @@ pub struct CompareArgs {
     /// Simulated frames and real images in the panel.
     #[arg(long, default_value_t = 8)]
     pub frames: usize,
-}
-
-/// `russ dataset ...`
-#[derive(Debug, Subcommand)]
-pub enum DatasetCmd {
-    /// Write a simulated dataset of randomised volunteers and sweeps (format: shared/sim/DATASET.md).
-    Sim(DatasetArgs),
-}
-
-#[derive(Debug, Args)]
-pub struct DatasetArgs {
-    #[arg(long)]
-    pub volunteers: usize,
-    #[arg(long)]
-    pub sweeps_per_volunteer: usize,
-    #[arg(long)]
-    pub out: PathBuf,
-    #[arg(long)]
-    pub seed: u64,
-    #[arg(long, default_value_t = 64)]
-    pub frames_per_sweep: usize,
 }
 
 /// Runs `russ sim compare`.
@@ -101,42 +78,4 @@ pub fn format_report(report: &CompareReport) -> String {
         report.report_json.display()
     );
     text
-}
-
-/// Runs `russ dataset sim` with a progress bar.
-pub fn run_dataset(cmd: DatasetCmd) -> Result<(), String> {
-    let DatasetCmd::Sim(args) = cmd;
-    if args.volunteers == 0 || args.sweeps_per_volunteer == 0 || args.frames_per_sweep == 0 {
-        return Err(
-            "--volunteers, --sweeps-per-volunteer and --frames-per-sweep must be at least 1".into(),
-        );
-    }
-    let total = args.volunteers * args.sweeps_per_volunteer * args.frames_per_sweep;
-    let bar = indicatif::ProgressBar::new(total as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} frames ({per_sec}, eta {eta})",
-        )
-        .map_err(|e| e.to_string())?
-        .progress_chars("=> "),
-    );
-    let start = Instant::now();
-    let index = write_sim_dataset(
-        &args.out,
-        args.volunteers,
-        args.sweeps_per_volunteer,
-        args.seed,
-        args.frames_per_sweep,
-        |p| bar.set_position(p.frames_done as u64),
-    )
-    .map_err(|e| e.to_string())?;
-    bar.finish();
-    println!(
-        "{}: {} volunteers, {} sweeps, {total} frames in {:.1} s",
-        args.out.display(),
-        index.volunteers.len(),
-        index.sweeps.len(),
-        start.elapsed().as_secs_f64()
-    );
-    Ok(())
 }
