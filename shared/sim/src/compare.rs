@@ -1,7 +1,7 @@
 //! Realism check: simulated frames beside real B-mode images, with speckle statistics.
 //!
 //! All statistics are computed on the displayed 8-bit images after resizing to the panel size
-//! (256 x 256), because the real images exist only log-compressed. So "SNR" here is the
+//! (256 x 256; real images first lose their black letterbox margins, [`crop_letterbox`]), because the real images exist only log-compressed. So "SNR" here is the
 //! mean/std of displayed intensity in homogeneous patches (for raw Rayleigh envelopes it would
 //! be 1.91; log compression raises it), and the grain size is in panel pixels.
 //!
@@ -104,7 +104,9 @@ pub fn compare(
     let real_files = pick_pngs(real_dir, frames)?;
     let real = real_files
         .iter()
-        .map(|p| read_png_gray(p).map(|im| resize_bilinear(&im, PANEL_SIZE, PANEL_SIZE)))
+        .map(|p| {
+            read_png_gray(p).map(|im| resize_bilinear(&crop_letterbox(&im), PANEL_SIZE, PANEL_SIZE))
+        })
         .collect::<Result<Vec<_>, _>>()?;
 
     let sim_stats = speckle_stats(&simulated);
@@ -126,6 +128,41 @@ pub fn compare(
     })?;
     std::fs::write(&report_json, text).map_err(|e| SimError::io(&report_json, e))?;
     Ok(report)
+}
+
+/// Largest grey level still counted as the scanner's letterbox (the black display margin
+/// around the ultrasound sector, not tissue).
+const LETTERBOX_MAX: u8 = 2;
+
+/// `image` without the border rows and columns that are letterbox (every pixel at most
+/// [`LETTERBOX_MAX`]): scanner screenshots pad the sector with black, which is not tissue and
+/// would otherwise dominate the darkest histogram bin. An all-black image is returned as is.
+pub fn crop_letterbox(image: &GrayImage) -> GrayImage {
+    let (w, h) = (image.width, image.height);
+    let row_has_echo = |r: usize| {
+        image.pixels[r * w..(r + 1) * w]
+            .iter()
+            .any(|&v| v > LETTERBOX_MAX)
+    };
+    let col_has_echo = |c: usize| (0..h).any(|r| image.pixels[r * w + c] > LETTERBOX_MAX);
+    let (Some(top), Some(left)) = (
+        (0..h).find(|&r| row_has_echo(r)),
+        (0..w).find(|&c| col_has_echo(c)),
+    ) else {
+        return image.clone();
+    };
+    let bottom = (0..h).rev().find(|&r| row_has_echo(r)).unwrap_or(top);
+    let right = (0..w).rev().find(|&c| col_has_echo(c)).unwrap_or(left);
+    let (width, height) = (right - left + 1, bottom - top + 1);
+    let mut pixels = Vec::with_capacity(width * height);
+    for r in top..=bottom {
+        pixels.extend_from_slice(&image.pixels[r * w + left..=r * w + right]);
+    }
+    GrayImage {
+        width,
+        height,
+        pixels,
+    }
 }
 
 /// `count` PNG paths spread evenly over the sorted `*.png` files of `dir`.

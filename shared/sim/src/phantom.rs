@@ -682,34 +682,174 @@ impl Phantom {
         self.layers(p.x, p.y).tissue_at_depth(depth)
     }
 
-    /// Multiplicative fibre texture of muscle and fat septa at `p`, around 1. Streaks run
-    /// along the arm and parallel to the skin, as muscle fascicles and fat septa do.
-    #[inline]
-    pub fn texture(&self, tissue: Tissue, p: &Point3<f64>) -> f32 {
-        let strength = self.params.muscle_texture as f32;
-        // Lattice spacing (x, y, z) of the streaks, mm: long laterally and along the arm, thin
-        // in depth.
-        let (scale, gain) = match tissue {
-            Tissue::Muscle => ([3.0, 8.0, 0.3], 1.0),
-            Tissue::Fat => ([2.0, 5.0, 0.5], 1.5),
-            _ => return 1.0,
-        };
-        let v = value_noise(
-            self.texture_seed,
-            [
-                p.x / (scale[0] * MM),
-                p.y / (scale[1] * MM),
-                p.z / (scale[2] * MM),
-            ],
-        );
-        // Only the upper tail of the noise becomes bright bands; the rest stays at base level.
-        let band = (v - 0.15).max(0.0);
-        1.0 - 0.4 * strength + strength * gain * band * 6.0
-    }
-
     /// Seed of the scatterer lattice.
     pub(crate) fn speckle_seed(&self) -> u64 {
         self.speckle_seed
+    }
+}
+
+/// Echo structure of one layer, as it appears in B-mode: bands roughly parallel to the skin
+/// (muscle fascicle bundles, fat lobules) of different brightness, separated by thin bright
+/// connective-tissue sheets (perimysium and intermuscular fascia, fat septa) that are wavy and
+/// broken into segments of random brightness. So the layer is mostly dark with sparse bright
+/// lines, and neighbouring bands differ, as real muscle and fat do.
+#[derive(Debug, Clone, Copy)]
+struct Sheets {
+    /// Mean distance between sheets along the depth, m.
+    spacing_m: f64,
+    /// Half thickness of a sheet (the brightness falls to 0 there), m.
+    half_width_m: f64,
+    /// Depth excursion of the sheets, in sheet spacings, and its lateral / along-arm scales, m.
+    warp: f64,
+    warp_scale_m: [f64; 2],
+    /// Lateral / along-arm length of the bright segments of a sheet and of the brightness
+    /// patches of a band, m.
+    segment_scale_m: [f64; 2],
+    /// Fraction of a sheet's length that is bright, 0..1.
+    fill: f32,
+    /// Peak amplitude added on a sheet at full texture strength, times the layer echogenicity.
+    gain: f32,
+    /// Brightness spread of the bands between sheets: a band's amplitude is
+    /// `2^(band_contrast * n)` with `n` smooth noise in about [-0.5, 0.5], at full strength.
+    band_contrast: f32,
+}
+
+const MUSCLE_SHEETS: Sheets = Sheets {
+    spacing_m: 2.2 * MM,
+    half_width_m: 0.3 * MM,
+    warp: 0.6,
+    warp_scale_m: [8.0 * MM, 25.0 * MM],
+    segment_scale_m: [5.0 * MM, 12.0 * MM],
+    fill: 0.4,
+    gain: 30.0,
+    band_contrast: 2.0,
+};
+
+const FAT_SHEETS: Sheets = Sheets {
+    spacing_m: 1.0 * MM,
+    half_width_m: 0.2 * MM,
+    warp: 1.0,
+    warp_scale_m: [3.0 * MM, 10.0 * MM],
+    segment_scale_m: [2.0 * MM, 6.0 * MM],
+    fill: 0.35,
+    gain: 20.0,
+    band_contrast: 1.5,
+};
+
+/// Layers that carry sheets, in the order of [`LineTexture`]'s per-layer state.
+const SHEET_LAYERS: [(Tissue, Sheets); 2] =
+    [(Tissue::Fat, FAT_SHEETS), (Tissue::Muscle, MUSCLE_SHEETS)];
+
+/// Per-layer state of [`LineTexture`]: the sheets' depth offset at the current scan-line
+/// position (in spacings), the brightness of the sheet last looked up and the amplitude of the
+/// band last looked up.
+#[derive(Debug, Clone, Copy, Default)]
+struct SheetState {
+    offset: f64,
+    sheet: i64,
+    brightness: f32,
+    band: i64,
+    band_amplitude: f32,
+}
+
+/// The echo texture along one scan line: a factor on the tissue echogenicity, around 1 for the
+/// tissue background, larger on connective-tissue sheets and fibre streaks (fat, muscle).
+///
+/// Sheets are functions of the depth below the skin and of the lateral and along-arm position,
+/// which changes slowly along a scan line, so [`LineTexture::move_to`] evaluates everything
+/// that depends on the position once per few rows and [`LineTexture::factor`] does a few
+/// multiplications per pixel. Everything is a function of phantom coordinates: frames at nearby
+/// poses see the same sheets.
+#[derive(Debug, Clone)]
+pub struct LineTexture {
+    seed: u64,
+    strength: f32,
+    x_m: f64,
+    y_m: f64,
+    layers: [SheetState; 2],
+}
+
+impl LineTexture {
+    /// Texture of `phantom`, positioned at `(x_m, y_m)` (phantom frame, m).
+    pub fn new(phantom: &Phantom, x_m: f64, y_m: f64) -> LineTexture {
+        let mut texture = LineTexture {
+            seed: phantom.texture_seed,
+            strength: phantom.params.muscle_texture as f32,
+            x_m,
+            y_m,
+            layers: [SheetState::default(); 2],
+        };
+        texture.move_to(x_m, y_m);
+        texture
+    }
+
+    /// Moves the scan line's reference position (phantom `x`, `y`, m).
+    pub fn move_to(&mut self, x_m: f64, y_m: f64) {
+        self.x_m = x_m;
+        self.y_m = y_m;
+        for (k, ((_, sheets), state)) in SHEET_LAYERS.iter().zip(&mut self.layers).enumerate() {
+            let warp = value_noise(
+                self.seed ^ k as u64,
+                [
+                    x_m / sheets.warp_scale_m[0],
+                    y_m / sheets.warp_scale_m[1],
+                    0.0,
+                ],
+            );
+            *state = SheetState {
+                offset: sheets.warp * warp as f64,
+                // No index is this small: the first lookups refresh the brightness.
+                sheet: i64::MIN,
+                brightness: 0.0,
+                band: i64::MIN,
+                band_amplitude: 1.0,
+            };
+        }
+    }
+
+    /// Echogenicity factor of `tissue` at `depth_m` below the skin on this scan line.
+    #[inline]
+    pub fn factor(&mut self, tissue: Tissue, depth_m: f64) -> f32 {
+        let k = match tissue {
+            Tissue::Fat => 0,
+            Tissue::Muscle => 1,
+            _ => return 1.0,
+        };
+        let sheets = &SHEET_LAYERS[k].1;
+        let noise = |purpose: u64, index: i64| {
+            value_noise(
+                self.seed ^ purpose ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                [
+                    self.x_m / sheets.segment_scale_m[0],
+                    self.y_m / sheets.segment_scale_m[1],
+                    k as f64,
+                ],
+            )
+        };
+        let state = &mut self.layers[k];
+        let u = depth_m / sheets.spacing_m + state.offset;
+        let band = (u as i64) - (u < 0.0) as i64;
+        if band != state.band {
+            let n = noise(0xBA4D, band);
+            state.band = band;
+            state.band_amplitude = (self.strength * sheets.band_contrast * n).exp2();
+        }
+        // Nearest sheet (band boundary) and the distance to it, m.
+        let nearest = band + (u - band as f64 >= 0.5) as i64;
+        let distance_m = (u - nearest as f64).abs() * sheets.spacing_m;
+        let profile = (1.0 - (distance_m / sheets.half_width_m) as f32).max(0.0);
+        if profile == 0.0 {
+            return state.band_amplitude;
+        }
+        if nearest != state.sheet {
+            let n = noise(0x5EE7, nearest);
+            // The noise is symmetric about 0 with most of its mass within +/-0.5: the
+            // threshold keeps `fill` of the sheet's length bright.
+            let threshold = 0.5 - sheets.fill;
+            state.sheet = nearest;
+            state.brightness = ((n - threshold) * 2.5).clamp(0.0, 1.0);
+        }
+        state.band_amplitude + self.strength * sheets.gain * state.brightness * profile * profile
     }
 }
 

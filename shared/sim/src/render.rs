@@ -21,12 +21,17 @@ use serde::{Deserialize, Serialize};
 use crate::contact::contact_profile;
 use crate::error::{SimError, check};
 use crate::noise::{hash3, speckle_lattice};
-use crate::phantom::{Phantom, Tissue, VESSEL_COUNT};
+use crate::phantom::{LineTexture, Phantom, Tissue, VESSEL_COUNT};
 use crate::probe::ProbeParams;
 
 const MM: f64 = 1e-3;
 /// Most vessel instances one frame can report (the phantom has [`VESSEL_COUNT`]).
 pub const MAX_VESSELS: usize = 4;
+/// Level at which the unit field (echogenicity 1, no attenuation, at 0 dB gain) is displayed,
+/// relative to the top of the dynamic range, dB. With the default gain (-30 dB) it sits 18 dB
+/// below the top, where muscle and fat come out as dark as scanners show them, leaving the top
+/// of the grey scale to fascia, vessel walls and bone (tuned with `russ sim compare`).
+const UNIT_FIELD_LEVEL_DB: f32 = 12.0;
 /// Rows between exact skin-depth evaluations along a scan line; depths in between are
 /// interpolated linearly (the skin is smooth on this scale).
 const KNOT_ROWS: usize = 32;
@@ -76,12 +81,12 @@ pub struct Acoustics {
 impl Default for Acoustics {
     fn default() -> Self {
         Acoustics {
-            skin: acoustics(2.0, 0.8),
-            fat: acoustics(0.45, 0.5),
-            fascia: acoustics(2.4, 0.8),
-            muscle: acoustics(0.75, 0.6),
-            vessel_wall: acoustics(3.0, 0.8),
-            blood: acoustics(0.03, 0.15),
+            skin: acoustics(4.0, 0.8),
+            fat: acoustics(0.3, 0.5),
+            fascia: acoustics(5.0, 0.8),
+            muscle: acoustics(0.45, 0.6),
+            vessel_wall: acoustics(2.0, 0.8),
+            blood: acoustics(0.01, 0.15),
             bone_cortex: acoustics(12.0, 6.0),
             bone: acoustics(0.3, 20.0),
         }
@@ -142,9 +147,17 @@ pub struct RenderParams {
     /// Receiver noise amplitude relative to the scatterer field at echogenicity 1, before gain
     /// and TGC (which amplify it like the echoes), 1.
     pub noise_floor: f64,
-    /// Sigma of the Gaussian speckle-reduction filter applied to the log-compressed image, as
-    /// scanners do, pixels (0 = off).
-    pub speckle_reduction_px: f64,
+    /// Sigma of the Gaussian speckle-reduction filter applied laterally to the log-compressed
+    /// image, as scanners do (together with compounding, which also averages across lines),
+    /// pixels (0 = off).
+    pub speckle_reduction_lateral_px: f64,
+    /// Sigma of the speckle-reduction filter along the scan lines, pixels (0 = off).
+    pub speckle_reduction_axial_px: f64,
+    /// Exponent of the display grey map applied after log compression and speckle reduction,
+    /// `out = 255 (in / 255)^gamma`, 1 (1 = linear in dB). Scanners' post-processing curves
+    /// darken the tissue background and spread the bright end, which gives real B-mode its
+    /// near-black background with sparse bright structures.
+    pub grey_map_gamma: f64,
     /// Acoustic properties per tissue.
     pub acoustics: Acoustics,
 }
@@ -157,11 +170,13 @@ impl Default for RenderParams {
             lateral_resolution_mm: 0.5,
             scatterer_spacing_mm: 0.08,
             elevation_correlation_mm: 0.3,
-            tgc_db_per_cm: 10.0,
+            tgc_db_per_cm: 4.0,
             gain_db: -30.0,
-            dynamic_range_db: 60.0,
+            dynamic_range_db: 70.0,
             noise_floor: 0.002,
-            speckle_reduction_px: 1.0,
+            speckle_reduction_lateral_px: 1.5,
+            speckle_reduction_axial_px: 0.5,
+            grey_map_gamma: 2.2,
             acoustics: Acoustics::default(),
         }
     }
@@ -203,12 +218,19 @@ impl Validate for RenderParams {
             100.0,
         );
         p.range(key(at, "noise_floor"), self.noise_floor, 0.0, 1.0);
-        p.range(
-            key(at, "speckle_reduction_px"),
-            self.speckle_reduction_px,
-            0.0,
-            5.0,
-        );
+        for (name, sigma) in [
+            (
+                "speckle_reduction_lateral_px",
+                self.speckle_reduction_lateral_px,
+            ),
+            (
+                "speckle_reduction_axial_px",
+                self.speckle_reduction_axial_px,
+            ),
+        ] {
+            p.range(key(at, name), sigma, 0.0, 5.0);
+        }
+        p.range(key(at, "grey_map_gamma"), self.grey_map_gamma, 0.3, 3.0);
         self.acoustics.validate(&key(at, "acoustics"), p);
     }
 }
@@ -309,8 +331,11 @@ pub struct RenderScratch {
     column: Vec<f32>,
     axial_kernel: Vec<f32>,
     lateral_kernel: Vec<f32>,
-    /// Speckle-reduction kernel (unit sum), empty when off.
-    smoothing_kernel: Vec<f32>,
+    /// Speckle-reduction kernels (unit sum; `[1]` when off), axial and lateral.
+    smoothing_axial: Vec<f32>,
+    smoothing_lateral: Vec<f32>,
+    /// Display grey map: log-compressed grey level (0..=255) to displayed grey level.
+    grey_map: [u8; 256],
     /// TGC times gain per row, amplitude factor.
     tgc: Vec<f32>,
     /// Echogenicity and per-pixel two-way amplitude transmission, indexed by [`tissue_index`].
@@ -354,10 +379,10 @@ fn gaussian(sigma_px: f64) -> Vec<f32> {
         .collect()
 }
 
-/// Gaussian smoothing kernel with unit sum; empty for sigma 0 (no smoothing).
+/// Gaussian smoothing kernel with unit sum; the identity `[1]` for sigma 0 (no smoothing).
 fn smoothing_kernel(sigma_px: f64) -> Vec<f32> {
     if sigma_px <= 0.0 {
-        return Vec::new();
+        return vec![1.0];
     }
     let mut k = gaussian(sigma_px);
     let sum: f32 = k.iter().sum();
@@ -398,8 +423,8 @@ impl RenderScratch {
             10f64.powf(-db / 20.0) as f32
         });
         let axial_kernel = psf_kernel(params.axial_resolution_mm / axial_px_mm);
-        let smoothing_kernel = smoothing_kernel(params.speckle_reduction_px);
-        let longest_axial = axial_kernel.len().max(smoothing_kernel.len());
+        let smoothing_axial = smoothing_kernel(params.speckle_reduction_axial_px);
+        let longest_axial = axial_kernel.len().max(smoothing_axial.len());
         Ok(RenderScratch {
             probe: *probe,
             params: params.clone(),
@@ -408,7 +433,11 @@ impl RenderScratch {
             column: vec![0.0; probe.height_px + longest_axial],
             axial_kernel,
             lateral_kernel: psf_kernel(params.lateral_resolution_mm / probe.lateral_pixel_mm()),
-            smoothing_kernel,
+            smoothing_axial,
+            smoothing_lateral: smoothing_kernel(params.speckle_reduction_lateral_px),
+            grey_map: std::array::from_fn(|v| {
+                (255.0 * (v as f64 / 255.0).powf(params.grey_map_gamma)).round() as u8
+            }),
             tgc,
             echo: by_index.map(|t| t.echogenicity),
             transmission,
@@ -538,20 +567,20 @@ pub fn render(
         );
     }
     compress(probe_pose, scratch);
-    if !scratch.smoothing_kernel.is_empty() {
-        let kernel = &scratch.smoothing_kernel;
+    if scratch.smoothing_axial.len() > 1 || scratch.smoothing_lateral.len() > 1 {
         separable_blur(
             &mut scratch.field[0],
             &mut scratch.tmp,
             &mut scratch.column,
             (w, h),
-            kernel,
-            kernel,
+            &scratch.smoothing_axial,
+            &scratch.smoothing_lateral,
         );
     }
     for col in 0..w {
         for row in 0..h {
-            out[row * w + col] = scratch.field[0][col * h + row].clamp(0.0, 255.0) as u8;
+            let grey = scratch.field[0][col * h + row].clamp(0.0, 255.0) as u8;
+            out[row * w + col] = scratch.grey_map[grey as usize];
         }
     }
 
@@ -623,6 +652,7 @@ fn fill_field(
         let mut knot_rows = (0usize, KNOT_ROWS.min(h - 1));
         let mut knot_depth = (depth_at(knot_rows.0), depth_at(knot_rows.1));
         let mut layers = phantom.layers(origin.x, origin.y);
+        let mut texture = LineTexture::new(phantom, origin.x, origin.y);
         let mut bone_axis = phantom.bone_axis_z_m(origin.y);
         for row in 0..h {
             let p = origin + beam * probe.row_depth_m(row);
@@ -631,6 +661,7 @@ fn fill_field(
                 knot_depth = (knot_depth.1, depth_at(next));
                 knot_rows = (knot_rows.1, next);
                 layers = phantom.layers(p.x, p.y);
+                texture.move_to(p.x, p.y);
                 bone_axis = phantom.bone_axis_z_m(p.y);
             }
             let t = (row - knot_rows.0) as f64 / (knot_rows.1 - knot_rows.0).max(1) as f64;
@@ -672,7 +703,7 @@ fn fill_field(
                 }
             }
             let index = tissue_index(tissue);
-            let echo = scratch.echo[index] * wall_gain * phantom.texture(tissue, &p);
+            let echo = scratch.echo[index] * wall_gain * texture.factor(tissue, depth);
             let amplitude = echo * transmission * scratch.tgc[row];
             let looks =
                 speckle_lattice(seed, [p.x * inv_spacing, p.y * inv_elev, p.z * inv_spacing]);
@@ -755,9 +786,8 @@ fn compress(pose: &Isometry3<f64>, scratch: &mut RenderScratch) {
                     + (im_a[i] + n(1)).powi(2)
                     + (re_b[i] + n(2)).powi(2)
                     + (im_b[i] + n(3)).powi(2));
-            // Power 1 (the field at echogenicity 1, no attenuation, no gain) maps to the top of
-            // the displayed range minus 6 dB, leaving headroom for bright reflectors.
-            let db = db_per_ln * power.max(1e-30).ln() + range - 6.0;
+            // dB relative to the bottom of the displayed range.
+            let db = db_per_ln * power.max(1e-30).ln() + range + UNIT_FIELD_LEVEL_DB;
             re_a[i] = db * scale;
         }
     }

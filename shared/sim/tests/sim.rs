@@ -107,17 +107,20 @@ fn same_seed_same_frame_different_seed_differs() {
     );
 }
 
-/// Pearson correlation of two frames.
-fn correlation(a: &[u8], b: &[u8]) -> f64 {
-    let n = a.len() as f64;
-    let ma = a.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let mb = b.iter().map(|&v| v as f64).sum::<f64>() / n;
+/// Pearson correlation of the speckle of two frames (rows of `width` pixels): each row's mean
+/// is removed first, so the depth profile that attenuation and TGC give every frame alike does
+/// not count as correlated speckle.
+fn speckle_correlation(a: &[u8], b: &[u8], width: usize) -> f64 {
     let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (&x, &y) in a.iter().zip(b) {
-        let (x, y) = (x as f64 - ma, y as f64 - mb);
-        sab += x * y;
-        saa += x * x;
-        sbb += y * y;
+    for (ra, rb) in a.chunks(width).zip(b.chunks(width)) {
+        let mean = |r: &[u8]| r.iter().map(|&v| v as f64).sum::<f64>() / r.len() as f64;
+        let (ma, mb) = (mean(ra), mean(rb));
+        for (&x, &y) in ra.iter().zip(rb) {
+            let (x, y) = (x as f64 - ma, y as f64 - mb);
+            sab += x * y;
+            saa += x * x;
+            sbb += y * y;
+        }
     }
     sab / (saa * sbb).sqrt()
 }
@@ -137,8 +140,8 @@ fn speckle_is_fixed_in_the_phantom() {
     let near = render_at(&ph, &upright_pose(&ph, 0.0, 0.08 + 0.03 * MM, 2.0 * MM));
     let far = render_at(&ph, &upright_pose(&ph, 0.0, 0.08 + 3.0 * MM, 2.0 * MM));
     let (c_near, c_far) = (
-        correlation(&muscle(&a), &muscle(&near)),
-        correlation(&muscle(&a), &muscle(&far)),
+        speckle_correlation(&muscle(&a), &muscle(&near), w),
+        speckle_correlation(&muscle(&a), &muscle(&far), w),
     );
     assert!(c_near > 0.9, "adjacent frames decorrelated: {c_near:.3}");
     assert!(
