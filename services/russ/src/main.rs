@@ -56,6 +56,9 @@ enum Cmd {
     /// Datasets (`russ dataset sim`).
     #[command(subcommand)]
     Dataset(russ::dataset_cmd::DatasetCmd),
+    /// Closed-loop experiments on the simulated system (`russ experiment orientation`).
+    #[command(subcommand)]
+    Experiment(russ::experiment::ExperimentCmd),
 }
 
 fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), String> {
@@ -78,6 +81,7 @@ fn run(cli: Cli) -> Result<(), String> {
             load(args.config.clone()).and_then(|(_, _, d)| russ::scan::run(&args, &d))
         }
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
+        Cmd::Experiment(cmd) => russ::experiment::run(cmd).map_err(|e| e.to_string()),
         Cmd::Dataset(cmd) => russ::dataset_cmd::run_dataset(cmd),
         Cmd::Check { config } => {
             let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
