@@ -93,6 +93,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (paper: 1e-5 at full size)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--init", type=Path, help="start from these weights (a runs/*.pt of the same model)")
     parser.add_argument("--max-minutes", type=float, default=25.0, help="stop after this many minutes")
     args = parser.parse_args()
 
@@ -119,6 +120,8 @@ def main() -> None:
                     f"{len(val_sets['sim'])} instances)")
     train = data.SegmentationSamples(train_frames, guided)
     model = segmenter.lite() if guided else unet.lite()
+    if args.init is not None:
+        model.load_state_dict(torch.load(args.init, weights_only=True))
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     print(f"{args.model}: {real_train_count} real + {len(train_frames) - real_train_count} simulated training "
           f"frames; validation instances: " + ", ".join(f"{k} {len(v)}" for k, v in val_sets.items()), flush=True)
@@ -150,7 +153,8 @@ def main() -> None:
     all_vessels = evaluate(model, data.SegmentationSamples(val_frames, guided=False).validation(), guided)["all"]
     val_dice = results["real"]["all"]
     guidance = "its pseudo heatmap" if guided else "the image only"
-    notes = (f"{epochs_done} epochs, batch {args.batch}, Adam lr {args.lr}, Dice+BCE, seed {args.seed}, "
+    init_note = f"initialised from {args.init.name}, then " if args.init else ""
+    notes = (f"{init_note}{epochs_done} epochs, batch {args.batch}, Adam lr {args.lr}, Dice+BCE, seed {args.seed}, "
              f"{minutes:.1f} min on 1 CPU thread; {real_train_count} real training frames{sim_note}; "
              f"real validation: frames sorted by id, every 5th ({len(val_frames)} frames, "
              f"{len(val_sets['real'])} instances), never trained on; validation_dice: real, per instance "
