@@ -8,6 +8,8 @@
 //! - [`binning`]: gaze points grouped into each ultrasound frame's interval.
 //! - [`operator`]: a simulated sonographer's gaze (fixations, glances, blinks, intention switches).
 //! - [`replay`]: recorded gaze as a CSV file.
+//! - [`recording`]: gaze recordings of the simulated dataset's sweeps (`shared/sim/DATASET.md`).
+//! - [`plot`]: a PNG of one recording's gaze against its intended vessel.
 //!
 //! Times are i64 ns. Screen coordinates are normalised (0..1, origin top-left, y down). Pixel
 //! coordinates are continuous `[x, y]` = `[column, row]` with pixel centres at `+0.5`, as in
@@ -20,6 +22,8 @@ pub mod datagram;
 pub mod ingest;
 pub mod mapping;
 pub mod operator;
+pub mod plot;
+pub mod recording;
 pub mod replay;
 pub mod sample;
 

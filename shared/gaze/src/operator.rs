@@ -28,7 +28,7 @@ pub struct VisibleVessel {
 }
 
 /// From `from_time_s` on the operator intends `vessel_id`.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct IntentionSwitch {
     /// Time since the first simulated frame, s.
@@ -37,8 +37,8 @@ pub struct IntentionSwitch {
     pub vessel_id: u8,
 }
 
-/// Habits of one simulated operator (config section `sim.operator`).
-#[derive(Debug, Clone, serde::Deserialize)]
+/// Habits of one simulated operator (config section `gaze.operator`).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OperatorParams {
     /// Tracker sample rate, Hz. Default 120 (trackers in this use run at 60-133 Hz).
@@ -211,6 +211,10 @@ pub struct SimulatedGaze {
     pub timestamp_ns: i64,
     /// Gaze point `[x, y]`, px of the frame; `None` during a blink.
     pub pixel_xy: Option<[f32; 2]>,
+    /// The vessel the current fixation (or the saccade towards it) is on; 0 when it is on an
+    /// image point (a glance elsewhere, or the intended vessel out of view). Ground truth of
+    /// where the operator looks, whatever the calibration offset and noise.
+    pub target_vessel: u8,
 }
 
 impl SimulatedGaze {
@@ -367,6 +371,11 @@ impl OperatorModel {
             out.push(SimulatedGaze {
                 timestamp_ns: t,
                 pixel_xy: (!blinking).then_some(position),
+                target_vessel: match self.target {
+                    // A vessel that left the view holds the gaze at its last point.
+                    Target::Vessel { id, .. } if vessels.iter().any(|v| v.id == id) => id,
+                    _ => 0,
+                },
             });
         }
         OperatorTruth {
