@@ -77,7 +77,13 @@ impl Canvas {
             let s = i as f64 / steps as f64;
             let x = (a[0] + s * (b[0] - a[0])).round() as i64;
             let y = (a[1] + s * (b[1] - a[1])).round() as i64;
-            self.rect(x - half, y - half, x - half + thickness - 1, y - half + thickness - 1, colour);
+            self.rect(
+                x - half,
+                y - half,
+                x - half + thickness - 1,
+                y - half + thickness - 1,
+                colour,
+            );
         }
     }
 }
@@ -211,14 +217,19 @@ pub fn plot_recording(
         for k in 1..n {
             for (j, colour) in VESSEL.iter().enumerate().take(masks.dim().1) {
                 let id = j as u8 + 1;
-                let intended = recordings.intention[row(k)] == id && recordings.intention[row(k - 1)] == id;
+                let intended =
+                    recordings.intention[row(k)] == id && recordings.intention[row(k - 1)] == id;
                 if intended != intended_pass {
                     continue;
                 }
                 let (Some(a), Some(b)) = (centroids[k - 1][j], centroids[k][j]) else {
                     continue;
                 };
-                let (thickness, colour) = if intended { (3, *colour) } else { (1, OTHER_VESSEL) };
+                let (thickness, colour) = if intended {
+                    (3, *colour)
+                } else {
+                    (1, OTHER_VESSEL)
+                };
                 for panel in 0..2 {
                     canvas.line(
                         [axes.x(times[k - 1]), axes.y(panel, a[panel])],
@@ -251,7 +262,10 @@ pub fn plot_recording(
         }
         valid_samples += 1;
         let intended = usize::from(recordings.intention[row(frame)]);
-        if let Some(Some(c)) = intended.checked_sub(1).and_then(|j| centroids[frame].get(j)) {
+        if let Some(Some(c)) = intended
+            .checked_sub(1)
+            .and_then(|j| centroids[frame].get(j))
+        {
             distances.push((x - c[0]).hypot(y - c[1]));
         }
         for (panel, v) in [x, y].into_iter().enumerate() {
@@ -260,7 +274,10 @@ pub fn plot_recording(
         }
     }
     distances.sort_by(f64::total_cmp);
-    let median_distance_px = distances.get(distances.len() / 2).copied().unwrap_or(f64::NAN);
+    let median_distance_px = distances
+        .get(distances.len() / 2)
+        .copied()
+        .unwrap_or(f64::NAN);
     write_png(out_png, &canvas)?;
     Ok(PlotSummary {
         frames: n,
@@ -284,7 +301,9 @@ fn write_png(path: &Path, canvas: &Canvas) -> Result<(), RecordingError> {
     let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), WIDTH as u32, HEIGHT as u32);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header().map_err(|e| png_error(e.to_string()))?;
+    let mut writer = encoder
+        .write_header()
+        .map_err(|e| png_error(e.to_string()))?;
     writer
         .write_image_data(&canvas.pixels)
         .map_err(|e| png_error(e.to_string()))?;

@@ -14,7 +14,9 @@
 //! sweep, recording), so the files are byte-identical for the same arguments and adding
 //! recordings does not change the existing ones.
 
-use crate::operator::{FrameGeometry, IntentionSwitch, OperatorModel, OperatorParams, VisibleVessel};
+use crate::operator::{
+    FrameGeometry, IntentionSwitch, OperatorModel, OperatorParams, VisibleVessel,
+};
 use crate::{GazeParamsError, SimulatedGaze};
 use ndarray::{Array2, Array3, Array4, ArrayView2, ArrayView3, ArrayView4};
 use rand::{Rng, SeedableRng};
@@ -151,7 +153,12 @@ pub struct GazeIndex {
 
 impl GazeIndex {
     /// The schedule of one recording.
-    pub fn schedule(&self, volunteer: usize, sweep: usize, recording: usize) -> Option<&RecordingSchedule> {
+    pub fn schedule(
+        &self,
+        volunteer: usize,
+        sweep: usize,
+        recording: usize,
+    ) -> Option<&RecordingSchedule> {
         self.recordings
             .iter()
             .find(|r| (r.volunteer, r.sweep, r.recording) == (volunteer, sweep, recording))
@@ -310,13 +317,19 @@ impl SweepRecordings {
             sweep.dir.join(format!("{key}.npy"))
         };
         let path = add(SAMPLES_KEY);
-        write_npy(&path, ArrayView3::from_shape((r, m, SAMPLE_FIELDS), &self.gaze_samples[..]))?;
+        write_npy(
+            &path,
+            ArrayView3::from_shape((r, m, SAMPLE_FIELDS), &self.gaze_samples[..]),
+        )?;
         let path = add(INTENTION_KEY);
         write_npy(&path, ArrayView2::from_shape((r, n), &self.intention[..]))?;
         let path = add(TARGET_KEY);
         write_npy(&path, ArrayView2::from_shape((r, n), &self.target[..]))?;
         let path = add(HEATMAPS_KEY);
-        write_npy(&path, ArrayView4::from_shape((r, n, s, s), &self.heatmaps[..]))?;
+        write_npy(
+            &path,
+            ArrayView4::from_shape((r, n, s, s), &self.heatmaps[..]),
+        )?;
         Ok(files)
     }
 }
@@ -385,10 +398,20 @@ impl GazeRecorder {
     }
 
     /// The schedule of recording `r` of a sweep lasting `duration_s`, drawn from its stream.
-    fn schedule(&self, volunteer: usize, sweep: usize, r: usize, duration_s: f64) -> RecordingSchedule {
+    fn schedule(
+        &self,
+        volunteer: usize,
+        sweep: usize,
+        r: usize,
+        duration_s: f64,
+    ) -> RecordingSchedule {
         let mut rng = ChaCha8Rng::seed_from_u64(self.dataset_seed);
         rng.set_stream(GAZE_STREAM | (volunteer as u64) << 32 | (sweep as u64) << 16 | r as u64);
-        let start_vessel = if r < self.params.recordings_per_sweep / 2 { 1 } else { 2 };
+        let start_vessel = if r < self.params.recordings_per_sweep / 2 {
+            1
+        } else {
+            2
+        };
         let switch_time_s: f64 = rng.random_range(duration_s / 3.0..=duration_s * 2.0 / 3.0);
         let switches = r % 2 == 1 && switch_time_s > 0.0;
         RecordingSchedule {
@@ -403,12 +426,23 @@ impl GazeRecorder {
     }
 
     /// Simulates the recordings of one rendered sweep.
-    pub fn simulate(&mut self, sweep: &RenderedSweep<'_>) -> Result<SweepRecordings, RecordingError> {
-        let (r_count, n, s) = (self.params.recordings_per_sweep, sweep.frames(), self.params.heatmap_size_px);
+    pub fn simulate(
+        &mut self,
+        sweep: &RenderedSweep<'_>,
+    ) -> Result<SweepRecordings, RecordingError> {
+        let (r_count, n, s) = (
+            self.params.recordings_per_sweep,
+            sweep.frames(),
+            self.params.heatmap_size_px,
+        );
         let (w, h) = (sweep.probe.width_px, sweep.probe.height_px);
         let period_ns = 1e9 / self.params.operator.tracker_rate_hz;
         let sample_ns = |i: usize| (i as f64 * period_ns).round() as i64;
-        let frame_ns: Vec<i64> = sweep.times_s.iter().map(|t| (t * 1e9).round() as i64).collect();
+        let frame_ns: Vec<i64> = sweep
+            .times_s
+            .iter()
+            .map(|t| (t * 1e9).round() as i64)
+            .collect();
         let last_ns = frame_ns.last().copied().unwrap_or(0);
         let mut m = (last_ns as f64 / period_ns).floor() as usize + 1;
         while sample_ns(m) <= last_ns {
@@ -429,7 +463,10 @@ impl GazeRecorder {
         };
         let geometry = FrameGeometry {
             size_px: [w as f32, h as f32],
-            spacing_mm: [sweep.probe.lateral_pixel_mm() as f32, sweep.probe.axial_pixel_mm() as f32],
+            spacing_mm: [
+                sweep.probe.lateral_pixel_mm() as f32,
+                sweep.probe.axial_pixel_mm() as f32,
+            ],
         };
         // Frame pixels -> heatmap pixels, as the gaze service scales them.
         let scale = [s as f32 / w as f32, s as f32 / h as f32];
@@ -440,8 +477,13 @@ impl GazeRecorder {
                 from_time_s: 0.0,
                 vessel_id: schedule.start_vessel,
             }];
-            if let (Some(from_time_s), Some(vessel_id)) = (schedule.switch_time_s, schedule.switch_vessel) {
-                switches.push(IntentionSwitch { from_time_s, vessel_id });
+            if let (Some(from_time_s), Some(vessel_id)) =
+                (schedule.switch_time_s, schedule.switch_vessel)
+            {
+                switches.push(IntentionSwitch {
+                    from_time_s,
+                    vessel_id,
+                });
             }
             let mut operator = OperatorModel::new(OperatorParams {
                 schedule: switches,
@@ -450,7 +492,12 @@ impl GazeRecorder {
             })?;
             let first = out.gaze_samples.len();
             for i in 0..m {
-                out.gaze_samples.extend_from_slice(&[sample_ns(i) as f64 * 1e-9, f64::NAN, f64::NAN, 0.0]);
+                out.gaze_samples.extend_from_slice(&[
+                    sample_ns(i) as f64 * 1e-9,
+                    f64::NAN,
+                    f64::NAN,
+                    0.0,
+                ]);
             }
             for k in 0..n {
                 self.visible.clear();
@@ -466,7 +513,13 @@ impl GazeRecorder {
                 // Intervals (previous frame, this frame]; the model's are [start, end).
                 let start_ns = if k == 0 { 0 } else { frame_ns[k - 1] + 1 };
                 self.samples.clear();
-                operator.step(start_ns, frame_ns[k] + 1, &self.visible, geometry, &mut self.samples);
+                operator.step(
+                    start_ns,
+                    frame_ns[k] + 1,
+                    &self.visible,
+                    geometry,
+                    &mut self.samples,
+                );
                 self.points.clear();
                 let mut on_vessel = [0usize; 256];
                 let mut valid = 0;
@@ -485,13 +538,17 @@ impl GazeRecorder {
                     valid += 1;
                 }
                 self.heatmapper.render(&self.points, &mut self.heatmap)?;
-                out.heatmaps.extend(self.heatmap.iter().map(|&v| (v * 255.0).round() as u8));
+                out.heatmaps
+                    .extend(self.heatmap.iter().map(|&v| (v * 255.0).round() as u8));
                 out.intention.push(schedule.intended_at(sweep.times_s[k]));
                 // The most frequent target among the valid samples; ties go to the lower id.
                 let target = if valid == 0 {
                     0
                 } else {
-                    (0..=255u8).rev().max_by_key(|&id| on_vessel[usize::from(id)]).unwrap_or(0)
+                    (0..=255u8)
+                        .rev()
+                        .max_by_key(|&id| on_vessel[usize::from(id)])
+                        .unwrap_or(0)
                 };
                 out.target.push(target);
             }
@@ -501,7 +558,10 @@ impl GazeRecorder {
     }
 
     /// Simulates and writes the recordings of one sweep; returns its `extra_files` entries.
-    pub fn record_sweep(&mut self, sweep: &RenderedSweep<'_>) -> Result<BTreeMap<String, String>, RecordingError> {
+    pub fn record_sweep(
+        &mut self,
+        sweep: &RenderedSweep<'_>,
+    ) -> Result<BTreeMap<String, String>, RecordingError> {
         if self.params.recordings_per_sweep == 0 {
             return Ok(BTreeMap::new());
         }

@@ -95,7 +95,11 @@ fn tiny_dataset_has_the_documented_files_and_is_byte_identical() {
     assert_eq!(gaze.kernel_px, [4, 4]);
     assert_eq!(gaze.recordings.len(), 4);
     let sweep = index.sweep(0, 0).unwrap();
-    let (n, h, w) = (3, index.dataset.probe.height_px, index.dataset.probe.width_px);
+    let (n, h, w) = (
+        3,
+        index.dataset.probe.height_px,
+        index.dataset.probe.width_px,
+    );
     // Typed reads fail on another dtype or rank.
     let file = |key: &str| root.join(&sweep.extra_files[key]);
     let samples: Array3<f64> = read_npy(&file(SAMPLES_KEY)).unwrap();
@@ -105,15 +109,25 @@ fn tiny_dataset_has_the_documented_files_and_is_byte_identical() {
     let times: Array1<f64> = read_npy(&root.join(&sweep.times_file)).unwrap();
     let m = samples.dim().1;
     let expected_m = (times[n - 1] * gaze.tracker_rate_hz).floor() as usize + 1;
-    assert!(m.abs_diff(expected_m) <= 1, "{m} samples, {expected_m} expected");
+    assert!(
+        m.abs_diff(expected_m) <= 1,
+        "{m} samples, {expected_m} expected"
+    );
     assert_eq!(samples.dim(), (4, m, 4));
     assert_eq!(intention.dim(), (4, n));
     assert_eq!(target.dim(), (4, n));
     assert_eq!(heatmaps.dim(), (4, n, 32, 32));
-    for sample in samples.outer_iter().flat_map(|r| r.outer_iter().map(|s| s.to_vec()).collect::<Vec<_>>()) {
+    for sample in samples
+        .outer_iter()
+        .flat_map(|r| r.outer_iter().map(|s| s.to_vec()).collect::<Vec<_>>())
+    {
         let valid = sample[3] == 1.0;
         assert!(valid || sample[3] == 0.0);
-        assert_eq!(valid, sample[1].is_finite() && sample[2].is_finite(), "{sample:?}");
+        assert_eq!(
+            valid,
+            sample[1].is_finite() && sample[2].is_finite(),
+            "{sample:?}"
+        );
         if valid {
             assert!((-50.0..w as f64 + 50.0).contains(&sample[1]), "{sample:?}");
             assert!((-50.0..h as f64 + 50.0).contains(&sample[2]), "{sample:?}");
@@ -160,11 +174,17 @@ fn intention_follows_the_schedule_half_per_vessel_odd_ones_switch_once() {
         assert_eq!(row[0], schedule.start_vessel);
         let changes: Vec<usize> = (1..out.frames).filter(|&k| row[k] != row[k - 1]).collect();
         if r % 2 == 0 {
-            assert!(changes.is_empty() && schedule.switch_time_s.is_none(), "{r}");
+            assert!(
+                changes.is_empty() && schedule.switch_time_s.is_none(),
+                "{r}"
+            );
             continue;
         }
         let at = schedule.switch_time_s.unwrap();
-        assert!((duration / 3.0..=duration * 2.0 / 3.0).contains(&at), "{at}");
+        assert!(
+            (duration / 3.0..=duration * 2.0 / 3.0).contains(&at),
+            "{at}"
+        );
         assert_eq!(changes.len(), 1, "recording {r}");
         let k = changes[0];
         assert!(sweep.times[k] >= at && sweep.times[k - 1] < at);
@@ -178,7 +198,10 @@ fn most_valid_samples_are_near_the_intended_vessel() {
     let (sweep, out, _) = simulate(4);
     let probe = &sweep.probe;
     // Calibration offset (1.2, -0.8) mm, landing points 0.8 mm and noise 1.5 px (defaults).
-    let offset = [1.2 / probe.lateral_pixel_mm(), -0.8 / probe.axial_pixel_mm()];
+    let offset = [
+        1.2 / probe.lateral_pixel_mm(),
+        -0.8 / probe.axial_pixel_mm(),
+    ];
     let spread_px = 3.0 * (0.8 / probe.lateral_pixel_mm().min(probe.axial_pixel_mm()) + 1.5);
     for r in 0..4 {
         let (mut near, mut valid, mut frame) = (0, 0, 0);
@@ -195,9 +218,15 @@ fn most_valid_samples_are_near_the_intended_vessel() {
             let d = (x - c[0] - offset[0]).hypot(y - c[1] - offset[1]);
             near += usize::from(d < spread_px);
         }
-        assert!(valid as f64 > 0.8 * out.samples as f64, "recording {r}: {valid} valid");
+        assert!(
+            valid as f64 > 0.8 * out.samples as f64,
+            "recording {r}: {valid} valid"
+        );
         // Glances (0.3 / s, 250 ms) and saccades take the rest.
-        assert!(near as f64 > 0.75 * valid as f64, "recording {r}: {near}/{valid} near");
+        assert!(
+            near as f64 > 0.75 * valid as f64,
+            "recording {r}: {near}/{valid} near"
+        );
     }
 }
 
@@ -210,9 +239,16 @@ fn targets_are_the_intention_except_during_glances() {
         .zip(&out.intention)
         .filter(|(t, i)| t == i)
         .count();
-    assert!(same as f64 > 0.8 * out.target.len() as f64, "{same}/{}", out.target.len());
+    assert!(
+        same as f64 > 0.8 * out.target.len() as f64,
+        "{same}/{}",
+        out.target.len()
+    );
     assert!(same < out.target.len(), "no glance in 40 s of gaze");
-    assert!(out.target.iter().all(|&t| t <= 2), "only vessels 1 and 2 are in view");
+    assert!(
+        out.target.iter().all(|&t| t <= 2),
+        "only vessels 1 and 2 are in view"
+    );
 }
 
 #[test]
@@ -238,7 +274,10 @@ fn heatmaps_are_the_service_renderer_and_zero_exactly_without_valid_samples() {
             }
             heatmapper.render(&points, &mut expected).unwrap();
             let stored = out.heatmap(r, k);
-            let as_u8: Vec<u8> = expected.iter().map(|&v| (v * 255.0).round() as u8).collect();
+            let as_u8: Vec<u8> = expected
+                .iter()
+                .map(|&v| (v * 255.0).round() as u8)
+                .collect();
             assert_eq!(stored, &as_u8[..], "recording {r} frame {k}");
             assert_eq!(stored.iter().all(|&v| v == 0), points.is_empty());
             if points.is_empty() {
@@ -258,12 +297,22 @@ fn same_seed_same_recordings_and_bad_sizes_are_refused() {
     let (_, a, _) = simulate(2);
     let (_, b, _) = simulate(2);
     // NaN (invalid samples) is not equal to itself: compare the bits.
-    let bits = |r: &SweepRecordings| r.gaze_samples.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let bits = |r: &SweepRecordings| {
+        r.gaze_samples
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
     assert_eq!(bits(&a), bits(&b));
     assert!(a.heatmaps == b.heatmaps && a.intention == b.intention && a.target == b.target);
     let first = &a.gaze_samples[..a.samples * 4];
     let second = &a.gaze_samples[a.samples * 4..];
-    assert!(first.iter().zip(second).any(|(x, y)| x.to_bits() != y.to_bits()));
+    assert!(
+        first
+            .iter()
+            .zip(second)
+            .any(|(x, y)| x.to_bits() != y.to_bits())
+    );
     let err = GazeRecorder::new(&params(2, 0), 1).unwrap_err();
     assert!(err.to_string().contains("heatmap size"), "{err}");
 }

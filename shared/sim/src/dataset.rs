@@ -314,7 +314,8 @@ pub fn write_sweeps<E: From<SimError>>(
     for volunteer in planned {
         let mut scratch = RenderScratch::new(&probe, &volunteer.record.render)?;
         let v = volunteer.record.volunteer;
-        for (sweep_index, (sweep_params, sweep, times)) in volunteer.sweeps.into_iter().enumerate() {
+        for (sweep_index, (sweep_params, sweep, times)) in volunteer.sweeps.into_iter().enumerate()
+        {
             let n = times.len();
             let mut frames = Vec::with_capacity(n * w * h);
             let mut masks = vec![0u8; n * VESSEL_COUNT * w * h];
@@ -323,7 +324,13 @@ pub fn write_sweeps<E: From<SimError>>(
             let mut vessels = Vec::with_capacity(n);
             for (k, &t) in times.iter().enumerate() {
                 let pose = sweep.pose_at(&volunteer.phantom, t);
-                render(&volunteer.phantom, &pose, &mut frame, &mut truth, &mut scratch)?;
+                render(
+                    &volunteer.phantom,
+                    &pose,
+                    &mut frame,
+                    &mut truth,
+                    &mut scratch,
+                )?;
                 frames.extend_from_slice(&frame);
                 for (slot, vessel) in truth.vessels().iter().enumerate() {
                     // Ids are 1..=VESSEL_COUNT, so id - 1 is the V index.
@@ -417,7 +424,12 @@ pub fn write_sim_dataset(
         seed,
         timing: FrameTiming::PerSweep(frames_per_sweep),
     };
-    let index = write_sweeps(out_dir, &options, |_| Ok::<_, SimError>(BTreeMap::new()), progress)?;
+    let index = write_sweeps(
+        out_dir,
+        &options,
+        |_| Ok::<_, SimError>(BTreeMap::new()),
+        progress,
+    )?;
     write_index(out_dir, &index)?;
     Ok(index)
 }
