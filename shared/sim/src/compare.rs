@@ -341,3 +341,36 @@ fn write_panel(
     }
     write_png_rgb(path, width, height, &rgb)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn letterbox_margins_are_cropped_and_tissue_is_kept() {
+        // 6 x 5 image: a black margin of one row on top, two rows at the bottom, one column on
+        // the left; inside, a dark (but not letterbox) pixel of grey 3 in the corner.
+        let (w, h) = (6, 5);
+        let mut pixels = vec![0u8; w * h];
+        for row in 1..3 {
+            for col in 1..w {
+                pixels[row * w + col] = 40;
+            }
+        }
+        pixels[w + 1] = 3;
+        let cropped = crop_letterbox(&GrayImage {
+            width: w,
+            height: h,
+            pixels,
+        });
+        assert_eq!((cropped.width, cropped.height), (5, 2));
+        assert_eq!(cropped.pixels[0], 3);
+        assert!(cropped.pixels[1..].iter().all(|&v| v == 40));
+        let black = GrayImage {
+            width: 2,
+            height: 2,
+            pixels: vec![0; 4],
+        };
+        assert_eq!(crop_letterbox(&black), black);
+    }
+}

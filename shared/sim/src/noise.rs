@@ -81,24 +81,53 @@ fn unit(bits: u32) -> f32 {
 /// 1/8 and 1), which shows as moire between the lattice and the pixel grid; the normalisation
 /// keeps the variance constant and the field continuous. `p` is the position divided by the
 /// lattice spacing.
-#[inline]
+#[inline(always)]
 pub(crate) fn speckle_lattice(seed: u64, p: [f64; 3]) -> [f32; 4] {
     let (hashes, w) = cell_hashes(seed, p);
     let weights = corner_weights(w);
     // The node value is `bits * 2 / 65536 - 1`; the weights sum to 1, so the offset and scale
     // apply once after the weighted sum of the raw 16-bit fields.
-    let mut acc = [0.0f32; 4];
-    for (k, a) in acc.iter_mut().enumerate() {
-        *a = hashes
-            .iter()
-            .zip(&weights)
-            .map(|(h, w)| w * ((h >> (16 * k)) & 0xFFFF) as f32)
-            .sum();
-    }
+    let acc = weighted_fields(&hashes, &weights);
     // The sum of squared trilinear weights factorises over the axes.
     let sq = |t: f32| t * t + (1.0 - t) * (1.0 - t);
     let norm = (sq(w[0]) * sq(w[1]) * sq(w[2])).sqrt().recip();
     acc.map(|a| (a * (2.0 / 65_536.0) - 1.0) * norm)
+}
+
+/// `sum_c weights[c] * field_k(hashes[c])` for the four 16-bit fields `k` of the hashes, summed
+/// corner by corner (the same order in both implementations, so they agree bit for bit).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn weighted_fields(hashes: &[u64; 8], weights: &[f32; 8]) -> [f32; 4] {
+    use std::arch::x86_64::{
+        _mm_add_ps, _mm_cvtepi32_ps, _mm_cvtsi64_si128, _mm_mul_ps, _mm_set1_ps, _mm_setzero_ps,
+        _mm_setzero_si128, _mm_storeu_ps, _mm_unpacklo_epi16,
+    };
+    // SAFETY: SSE2 is part of the x86_64 baseline; the store writes exactly 4 f32 into `out`.
+    unsafe {
+        let zero = _mm_setzero_si128();
+        let mut acc = _mm_setzero_ps();
+        for (&hash, &weight) in hashes.iter().zip(weights) {
+            // The four u16 fields widened to i32 lanes, then to f32 (exact below 2^24).
+            let fields = _mm_cvtepi32_ps(_mm_unpacklo_epi16(_mm_cvtsi64_si128(hash as i64), zero));
+            acc = _mm_add_ps(acc, _mm_mul_ps(_mm_set1_ps(weight), fields));
+        }
+        let mut out = [0.0f32; 4];
+        _mm_storeu_ps(out.as_mut_ptr(), acc);
+        out
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn weighted_fields(hashes: &[u64; 8], weights: &[f32; 8]) -> [f32; 4] {
+    let mut acc = [0.0f32; 4];
+    for (&hash, &weight) in hashes.iter().zip(weights) {
+        for (k, a) in acc.iter_mut().enumerate() {
+            *a += weight * f32::from((hash >> (16 * k)) as u16);
+        }
+    }
+    acc
 }
 
 /// Smooth real value noise in [-1, 1]: uniform node values, smoothstep-interpolated so that

@@ -344,6 +344,8 @@ pub struct RenderScratch {
     crossings: [Crossing; VESSEL_COUNT],
     /// Lumen pixel sums per crossing: count, sum of columns, sum of rows.
     sums: [(usize, f64, f64); VESSEL_COUNT],
+    /// Whether the CPU has AVX2 (the per-pixel stages then run their AVX2 build).
+    avx2: bool,
 }
 
 #[inline]
@@ -388,6 +390,13 @@ fn smoothing_kernel(sigma_px: f64) -> Vec<f32> {
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
     k
+}
+
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 impl RenderScratch {
@@ -443,6 +452,7 @@ impl RenderScratch {
             transmission,
             crossings: [Crossing::default(); VESSEL_COUNT],
             sums: [(0, 0.0, 0.0); VESSEL_COUNT],
+            avx2: cpu_has_avx2(),
         })
     }
 
@@ -555,34 +565,15 @@ pub fn render(
     truth.masks[..crossing_count * w * h].fill(0);
     scratch.sums = [(0, 0.0, 0.0); VESSEL_COUNT];
 
-    fill_field(phantom, probe_pose, truth, scratch, crossing_count);
-    for component in &mut scratch.field {
-        separable_blur(
-            component,
-            &mut scratch.tmp,
-            &mut scratch.column,
-            (w, h),
-            &scratch.axial_kernel,
-            &scratch.lateral_kernel,
-        );
+    #[cfg(target_arch = "x86_64")]
+    if scratch.avx2 {
+        // SAFETY: `scratch.avx2` is set only where the CPU reports AVX2.
+        unsafe { image_stages_avx2(phantom, probe_pose, out, truth, scratch, crossing_count) };
+    } else {
+        image_stages(phantom, probe_pose, out, truth, scratch, crossing_count);
     }
-    compress(probe_pose, scratch);
-    if scratch.smoothing_axial.len() > 1 || scratch.smoothing_lateral.len() > 1 {
-        separable_blur(
-            &mut scratch.field[0],
-            &mut scratch.tmp,
-            &mut scratch.column,
-            (w, h),
-            &scratch.smoothing_axial,
-            &scratch.smoothing_lateral,
-        );
-    }
-    for col in 0..w {
-        for row in 0..h {
-            let grey = scratch.field[0][col * h + row].clamp(0.0, 255.0) as u8;
-            out[row * w + col] = scratch.grey_map[grey as usize];
-        }
-    }
+    #[cfg(not(target_arch = "x86_64"))]
+    image_stages(phantom, probe_pose, out, truth, scratch, crossing_count);
 
     // Truth: keep the crossings whose lumen has pixels, compacting slots in id order.
     let pixel_area_mm2 = probe.lateral_pixel_mm() * probe.axial_pixel_mm();
@@ -615,7 +606,72 @@ pub fn render(
     Ok(())
 }
 
+/// Steps 2 and 3: the field, the PSF, compression, speckle reduction and the grey map into
+/// `out`. Everything below is inlined here, so [`image_stages_avx2`] compiles all of it for AVX2.
+#[inline(always)]
+fn image_stages(
+    phantom: &Phantom,
+    probe_pose: &Isometry3<f64>,
+    out: &mut [u8],
+    truth: &mut FrameTruth,
+    scratch: &mut RenderScratch,
+    crossing_count: usize,
+) {
+    let (w, h) = (scratch.probe.width_px, scratch.probe.height_px);
+    fill_field(phantom, probe_pose, truth, scratch, crossing_count);
+    for component in &mut scratch.field {
+        separable_blur(
+            component,
+            &mut scratch.tmp,
+            &mut scratch.column,
+            (w, h),
+            &scratch.axial_kernel,
+            &scratch.lateral_kernel,
+        );
+    }
+    compress(probe_pose, scratch);
+    if scratch.smoothing_axial.len() > 1 || scratch.smoothing_lateral.len() > 1 {
+        separable_blur(
+            &mut scratch.field[0],
+            &mut scratch.tmp,
+            &mut scratch.column,
+            (w, h),
+            &scratch.smoothing_axial,
+            &scratch.smoothing_lateral,
+        );
+    }
+    for col in 0..w {
+        for row in 0..h {
+            let grey = scratch.field[0][col * h + row].clamp(0.0, 255.0) as u8;
+            out[row * w + col] = scratch.grey_map[grey as usize];
+        }
+    }
+}
+
+/// [`image_stages`] compiled with AVX2: the blur, lattice and compression loops run 8 lanes wide.
+/// The results are bit for bit those of the baseline build: the same IEEE operations in the same
+/// order per pixel (Rust never fuses a multiply and an add on its own).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn image_stages_avx2(
+    phantom: &Phantom,
+    probe_pose: &Isometry3<f64>,
+    out: &mut [u8],
+    truth: &mut FrameTruth,
+    scratch: &mut RenderScratch,
+    crossing_count: usize,
+) {
+    image_stages(phantom, probe_pose, out, truth, scratch, crossing_count);
+}
+
 /// Step 2: tissue, echo, attenuation and scatterers for every pixel, into the complex field.
+///
+/// Along a scan line everything that depends on the position only through the skin (depth below
+/// it, layer thicknesses, sheet offsets, bone axis) is evaluated at knots [`KNOT_ROWS`] apart;
+/// the pixel position and its scatterer-lattice coordinates are linear in the row. Per pixel
+/// this leaves the layer lookup, the texture, the lattice and, only where they can be hit, the
+/// bone and vessel tests.
+#[inline(always)]
 fn fill_field(
     phantom: &Phantom,
     pose: &Isometry3<f64>,
@@ -623,94 +679,138 @@ fn fill_field(
     scratch: &mut RenderScratch,
     crossing_count: usize,
 ) {
-    let probe = &scratch.probe;
+    let probe = scratch.probe;
     let (w, h) = (probe.width_px, probe.height_px);
     let beam = pose.rotation * Vector3::z();
+    let row_step = beam * (probe.axial_pixel_mm() * MM);
     let inv_spacing = 1.0 / (scratch.params.scatterer_spacing_mm * MM);
     let inv_elev = 1.0 / (scratch.params.elevation_correlation_mm * MM);
+    let to_lattice = |v: &Vector3<f64>| [v.x * inv_spacing, v.y * inv_elev, v.z * inv_spacing];
+    let lattice_step = to_lattice(&row_step);
     let seed = phantom.speckle_seed();
     let skin = phantom.skin();
     let bone_top = phantom.bone().map(|b| b.depth_m - b.radius_m - MM);
     let crossings = &scratch.crossings[..crossing_count];
+    let [re_a, im_a, re_b, im_b] = &mut scratch.field;
 
     for col in 0..w {
+        let line = col * h..(col + 1) * h;
+        let (re_a, im_a) = (&mut re_a[line.clone()], &mut im_a[line.clone()]);
+        let (re_b, im_b) = (&mut re_b[line.clone()], &mut im_b[line]);
         let contact = truth.contact[col];
         if contact <= 0.0 {
-            for component in &mut scratch.field {
-                component[col * h..(col + 1) * h].fill(0.0);
+            for component in [&mut *re_a, &mut *im_a, &mut *re_b, &mut *im_b] {
+                component.fill(0.0);
             }
             continue;
         }
         let origin = pose * Point3::new(probe.line_x_m(col, w), 0.0, 0.0);
+        let first = origin + beam * probe.row_depth_m(0);
+        let point_at = |row: usize| first + row_step * row as f64;
         let depth_at = |row: usize| {
-            let p = origin + beam * probe.row_depth_m(row);
+            let p = point_at(row);
             // NaN beyond the segment ends: it compares false everywhere below, i.e. air.
             skin.height_m(p.x, p.y).map_or(f64::NAN, |s| s - p.z)
         };
+        let lattice_first = to_lattice(&first.coords);
         let mut transmission = contact;
-        // Skin depth at the knots of this line, interpolated linearly in between.
-        let mut knot_rows = (0usize, KNOT_ROWS.min(h - 1));
-        let mut knot_depth = (depth_at(knot_rows.0), depth_at(knot_rows.1));
-        let mut layers = phantom.layers(origin.x, origin.y);
         let mut texture = LineTexture::new(phantom, origin.x, origin.y);
-        let mut bone_axis = phantom.bone_axis_z_m(origin.y);
-        for row in 0..h {
-            let p = origin + beam * probe.row_depth_m(row);
-            if row > knot_rows.1 {
-                let next = (row + KNOT_ROWS - 1).min(h - 1);
-                knot_depth = (knot_depth.1, depth_at(next));
-                knot_rows = (knot_rows.1, next);
-                layers = phantom.layers(p.x, p.y);
-                texture.move_to(p.x, p.y);
-                bone_axis = phantom.bone_axis_z_m(p.y);
+        // Segment `rows` is interpolated between the knots `knots` (its last row is a knot);
+        // its layers, sheets and bone axis are those at `reference`.
+        let mut rows = 0..=KNOT_ROWS.min(h - 1);
+        let mut knots = (0, *rows.end());
+        let mut knot_depth = (depth_at(knots.0), depth_at(knots.1));
+        let mut reference = origin;
+        loop {
+            let layers = phantom.layers(reference.x, reference.y);
+            if knots.0 > 0 {
+                texture.move_to(reference.x, reference.y);
             }
-            let t = (row - knot_rows.0) as f64 / (knot_rows.1 - knot_rows.0).max(1) as f64;
-            let depth = knot_depth.0 + (knot_depth.1 - knot_depth.0) * t;
-            let mut tissue = if depth >= 0.0 {
-                layers.tissue_at_depth(depth)
-            } else {
-                Tissue::Air
-            };
-            let mut wall_gain = 1.0f32;
-            if tissue != Tissue::Air {
-                if bone_top.is_some_and(|top| depth > top)
-                    && let Some(b) = bone_axis.and_then(|z| phantom.bone_at_axis(&p, z))
+            let bone_axis = phantom.bone_axis_z_m(reference.y);
+            let slope = (knot_depth.1 - knot_depth.0) / (knots.1 - knots.0).max(1) as f64;
+            let deepest = knot_depth.0.max(knot_depth.1);
+            let bone_axis =
+                bone_axis.filter(|_| bone_top.is_some_and(|top| deepest.is_nan() || deepest > top));
+            // Vessels whose pixel box this column and segment touch.
+            let mut near = [0usize; VESSEL_COUNT];
+            let mut near_count = 0;
+            for (slot, c) in crossings.iter().enumerate() {
+                if (c.cols.0..=c.cols.1).contains(&col)
+                    && c.rows.0 <= *rows.end()
+                    && c.rows.1 >= *rows.start()
                 {
-                    tissue = b;
-                }
-                for (slot, c) in crossings.iter().enumerate() {
-                    if col < c.cols.0 || col > c.cols.1 || row < c.rows.0 || row > c.rows.1 {
-                        continue;
-                    }
-                    let q = p - c.centre;
-                    let along = q.dot(&c.tangent);
-                    let r2 = q.norm_squared() - along * along;
-                    if r2 < c.radius_m * c.radius_m {
-                        tissue = Tissue::Lumen(c.id);
-                        truth.masks[slot * w * h + row * w + col] = 1;
-                        let s = &mut scratch.sums[slot];
-                        *s = (s.0 + 1, s.1 + col as f64, s.2 + row as f64);
-                        break;
-                    }
-                    let outer = c.radius_m + c.wall_m;
-                    if r2 < outer * outer {
-                        tissue = Tissue::VesselWall(c.id);
-                        // Walls reflect specularly: brightest where the beam hits them square
-                        // (top and bottom of the lumen), faint on the sides.
-                        let axial = (q.dot(&beam)).abs() / r2.sqrt().max(1e-9);
-                        wall_gain = 0.3 + 0.7 * axial as f32;
-                    }
+                    near[near_count] = slot;
+                    near_count += 1;
                 }
             }
-            let index = tissue_index(tissue);
-            let echo = scratch.echo[index] * wall_gain * texture.factor(tissue, depth);
-            let amplitude = echo * transmission * scratch.tgc[row];
-            let looks =
-                speckle_lattice(seed, [p.x * inv_spacing, p.y * inv_elev, p.z * inv_spacing]);
-            for (component, look) in scratch.field.iter_mut().zip(looks) {
-                component[col * h + row] = look * amplitude;
+            let near = &near[..near_count];
+            for row in rows.clone() {
+                let depth = knot_depth.0 + slope * (row - knots.0) as f64;
+                let mut tissue = if depth >= 0.0 {
+                    layers.tissue_at_depth(depth)
+                } else {
+                    Tissue::Air
+                };
+                let mut wall_gain = 1.0f32;
+                if tissue != Tissue::Air && (bone_axis.is_some() || !near.is_empty()) {
+                    let p = point_at(row);
+                    if let Some(axis_z) = bone_axis
+                        && bone_top.is_some_and(|top| depth > top)
+                        && let Some(b) = phantom.bone_at_axis(&p, axis_z)
+                    {
+                        tissue = b;
+                    }
+                    for &slot in near {
+                        let c = &crossings[slot];
+                        if row < c.rows.0 || row > c.rows.1 {
+                            continue;
+                        }
+                        let q = p - c.centre;
+                        let along = q.dot(&c.tangent);
+                        let r2 = q.norm_squared() - along * along;
+                        if r2 < c.radius_m * c.radius_m {
+                            tissue = Tissue::Lumen(c.id);
+                            truth.masks[slot * w * h + row * w + col] = 1;
+                            let s = &mut scratch.sums[slot];
+                            *s = (s.0 + 1, s.1 + col as f64, s.2 + row as f64);
+                            break;
+                        }
+                        let outer = c.radius_m + c.wall_m;
+                        if r2 < outer * outer {
+                            tissue = Tissue::VesselWall(c.id);
+                            // Walls reflect specularly: brightest where the beam hits them
+                            // square (top and bottom of the lumen), faint on the sides.
+                            let axial = (q.dot(&beam)).abs() / r2.sqrt().max(1e-9);
+                            wall_gain = 0.3 + 0.7 * axial as f32;
+                        }
+                    }
+                }
+                let index = tissue_index(tissue);
+                let echo = scratch.echo[index] * wall_gain * texture.factor(tissue, depth);
+                let amplitude = echo * transmission * scratch.tgc[row];
+                let r = row as f64;
+                let looks = speckle_lattice(
+                    seed,
+                    [
+                        lattice_first[0] + lattice_step[0] * r,
+                        lattice_first[1] + lattice_step[1] * r,
+                        lattice_first[2] + lattice_step[2] * r,
+                    ],
+                );
+                re_a[row] = looks[0] * amplitude;
+                im_a[row] = looks[1] * amplitude;
+                re_b[row] = looks[2] * amplitude;
+                im_b[row] = looks[3] * amplitude;
+                transmission *= scratch.transmission[index];
             }
-            transmission *= scratch.transmission[index];
+            if knots.1 == h - 1 {
+                break;
+            }
+            let start = knots.1 + 1;
+            rows = start..=(start + KNOT_ROWS - 1).min(h - 1);
+            knots = (knots.1, *rows.end());
+            knot_depth = (knot_depth.1, depth_at(knots.1));
+            reference = point_at(start);
         }
     }
 }
@@ -719,9 +819,7 @@ fn fill_field(
 /// along each (contiguous) column, then `lateral` across columns. Borders replicate the edge
 /// sample, so the image does not darken toward its edges. `column` holds one edge-padded
 /// column (at least `height + axial.len() - 1` samples).
-///
-/// Both passes run tap by tap over whole contiguous runs (`dst += weight * shifted src`), which
-/// the compiler vectorises; a per-output dot product would be a serial reduction instead.
+#[inline(always)]
 fn separable_blur(
     data: &mut [f32],
     tmp: &mut [f32],
@@ -737,23 +835,50 @@ fn separable_blur(
         padded[..half].fill(src[0]);
         padded[half..half + h].copy_from_slice(src);
         padded[half + h..].fill(src[h - 1]);
-        let dst = &mut tmp[col * h..(col + 1) * h];
-        dst.fill(0.0);
-        for (k, weight) in axial.iter().enumerate() {
-            for (d, s) in dst.iter_mut().zip(&padded[k..k + h]) {
-                *d += weight * s;
-            }
-        }
+        let padded = &*padded;
+        convolve_run(&mut tmp[col * h..(col + 1) * h], axial, |k| {
+            &padded[k..k + h]
+        });
     }
     let half = (lateral.len() / 2) as isize;
+    let tmp = &*tmp;
     for col in 0..w {
-        let dst = &mut data[col * h..(col + 1) * h];
-        dst.fill(0.0);
-        for (k, weight) in lateral.iter().enumerate() {
+        let source = |k: usize| {
             let c = (col as isize + k as isize - half).clamp(0, w as isize - 1) as usize;
-            for (d, s) in dst.iter_mut().zip(&tmp[c * h..(c + 1) * h]) {
-                *d += weight * s;
+            &tmp[c * h..(c + 1) * h]
+        };
+        convolve_run(&mut data[col * h..(col + 1) * h], lateral, source);
+    }
+}
+
+/// Outputs per block of [`convolve_run`]: enough to fill a few vector registers, which then
+/// stay in registers over all taps instead of being reloaded and stored once per tap.
+const BLOCK: usize = 16;
+
+/// `dst[i] = sum_k weights[k] * source(k)[i]`, the sum taken in tap order (so every
+/// implementation and vector width gives the same bits). `source(k)` has `dst.len()` samples.
+#[inline(always)]
+fn convolve_run<'a>(dst: &mut [f32], weights: &[f32], source: impl Fn(usize) -> &'a [f32]) {
+    let n = dst.len();
+    let blocks = n / BLOCK * BLOCK;
+    for start in (0..blocks).step_by(BLOCK) {
+        let mut acc = [0.0f32; BLOCK];
+        for (k, &weight) in weights.iter().enumerate() {
+            // One bounds check per tap and block; the block itself is straight vector code.
+            let Ok(src) = <&[f32; BLOCK]>::try_from(&source(k)[start..start + BLOCK]) else {
+                unreachable!("a block is BLOCK samples long")
+            };
+            for (a, s) in acc.iter_mut().zip(src) {
+                *a += weight * s;
             }
+        }
+        dst[start..start + BLOCK].copy_from_slice(&acc);
+    }
+    let tail = &mut dst[blocks..];
+    tail.fill(0.0);
+    for (k, &weight) in weights.iter().enumerate() {
+        for (d, s) in tail.iter_mut().zip(&source(k)[blocks..n]) {
+            *d += weight * s;
         }
     }
 }
@@ -761,6 +886,7 @@ fn separable_blur(
 /// Step 3b: envelope power averaged over the looks plus receiver noise, log-compressed to grey
 /// levels (unclamped f32) into `field[0]`. The noise is a hash of the pixel and of the pose, so
 /// a frame is a pure function of (phantom, pose, parameters).
+#[inline(always)]
 fn compress(pose: &Isometry3<f64>, scratch: &mut RenderScratch) {
     let (w, h) = (scratch.probe.width_px, scratch.probe.height_px);
     let t = pose.translation.vector;
@@ -790,5 +916,30 @@ fn compress(pose: &Isometry3<f64>, scratch: &mut RenderScratch) {
             let db = db_per_ln * power.max(1e-30).ln() + range + UNIT_FIELD_LEVEL_DB;
             re_a[i] = db * scale;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::phantom::PhantomParams;
+    use crate::sweep::{Sweep, SweepParams};
+
+    #[test]
+    fn vector_builds_render_the_same_bits() {
+        let phantom = Phantom::new(&PhantomParams::default()).unwrap();
+        let sweep = Sweep::new(&SweepParams::default(), &phantom).unwrap();
+        let probe = ProbeParams::default();
+        let mut scratch = RenderScratch::new(&probe, &RenderParams::default()).unwrap();
+        let mut truth = FrameTruth::new(&probe);
+        let pose = sweep.pose_at(&phantom, 2.0);
+        let mut frames = [vec![0u8; probe.width_px * probe.height_px], Vec::new()];
+        frames[1] = frames[0].clone();
+        for (frame, avx2) in frames.iter_mut().zip([cpu_has_avx2(), false]) {
+            scratch.avx2 = avx2;
+            render(&phantom, &pose, frame, &mut truth, &mut scratch).unwrap();
+        }
+        assert!(frames[0].iter().any(|&v| v > 0));
+        assert_eq!(frames[0], frames[1]);
     }
 }
