@@ -712,6 +712,21 @@ struct Sheets {
     /// Brightness spread of the bands between sheets: a band's amplitude is
     /// `2^(band_contrast * n)` with `n` smooth noise in about [-0.5, 0.5], at full strength.
     band_contrast: f32,
+    /// `1 / spacing_m` and `spacing_m / half_width_m`, so that the per-pixel lookup multiplies
+    /// instead of dividing (see [`Sheets::derived`]).
+    sheets_per_m: f64,
+    spacings_per_half_width: f64,
+}
+
+impl Sheets {
+    /// Fills in the derived reciprocals (at compile time for the constants below).
+    const fn derived(self) -> Sheets {
+        Sheets {
+            sheets_per_m: 1.0 / self.spacing_m,
+            spacings_per_half_width: self.spacing_m / self.half_width_m,
+            ..self
+        }
+    }
 }
 
 const MUSCLE_SHEETS: Sheets = Sheets {
@@ -723,7 +738,10 @@ const MUSCLE_SHEETS: Sheets = Sheets {
     fill: 0.4,
     gain: 30.0,
     band_contrast: 2.0,
-};
+    sheets_per_m: 0.0,
+    spacings_per_half_width: 0.0,
+}
+.derived();
 
 const FAT_SHEETS: Sheets = Sheets {
     spacing_m: 1.0 * MM,
@@ -734,7 +752,10 @@ const FAT_SHEETS: Sheets = Sheets {
     fill: 0.35,
     gain: 20.0,
     band_contrast: 1.5,
-};
+    sheets_per_m: 0.0,
+    spacings_per_half_width: 0.0,
+}
+.derived();
 
 /// Layers that carry sheets, in the order of [`LineTexture`]'s per-layer state.
 const SHEET_LAYERS: [(Tissue, Sheets); 2] =
@@ -827,17 +848,17 @@ impl LineTexture {
             )
         };
         let state = &mut self.layers[k];
-        let u = depth_m / sheets.spacing_m + state.offset;
+        let u = depth_m * sheets.sheets_per_m + state.offset;
         let band = (u as i64) - (u < 0.0) as i64;
         if band != state.band {
             let n = noise(0xBA4D, band);
             state.band = band;
             state.band_amplitude = (self.strength * sheets.band_contrast * n).exp2();
         }
-        // Nearest sheet (band boundary) and the distance to it, m.
+        // Nearest sheet (band boundary) and the distance to it in half widths.
         let nearest = band + (u - band as f64 >= 0.5) as i64;
-        let distance_m = (u - nearest as f64).abs() * sheets.spacing_m;
-        let profile = (1.0 - (distance_m / sheets.half_width_m) as f32).max(0.0);
+        let distance = (u - nearest as f64).abs() * sheets.spacings_per_half_width;
+        let profile = (1.0 - distance as f32).max(0.0);
         if profile == 0.0 {
             return state.band_amplitude;
         }
