@@ -334,6 +334,10 @@ pub struct RenderScratch {
     /// Speckle-reduction kernels (unit sum; `[1]` when off), axial and lateral.
     smoothing_axial: Vec<f32>,
     smoothing_lateral: Vec<f32>,
+    /// Per row, the echo amplitude below which the scatterers are skipped: 1e-3 of the receiver
+    /// noise there (which TGC and gain amplify like the echoes), so skipping them changes the
+    /// envelope power by under 1e-6 of the noise power.
+    negligible_amplitude: Vec<f32>,
     /// Display grey map: log-compressed grey level (0..=255) to displayed grey level.
     grey_map: [u8; 256],
     /// TGC times gain per row, amplitude factor.
@@ -408,11 +412,15 @@ impl RenderScratch {
         check(problems)?;
         let pixels = probe.width_px * probe.height_px;
         let axial_px_mm = probe.axial_pixel_mm();
-        let tgc = (0..probe.height_px)
+        let tgc: Vec<f32> = (0..probe.height_px)
             .map(|row| {
                 let depth_cm = probe.row_depth_m(row) / MM / 10.0;
                 10f64.powf((params.gain_db + params.tgc_db_per_cm * depth_cm) / 20.0) as f32
             })
+            .collect();
+        let negligible_amplitude = tgc
+            .iter()
+            .map(|gain| 1e-3 * params.noise_floor as f32 * gain)
             .collect();
         let a = &params.acoustics;
         let by_index = [
@@ -448,6 +456,7 @@ impl RenderScratch {
                 (255.0 * (v as f64 / 255.0).powf(params.grey_map_gamma)).round() as u8
             }),
             tgc,
+            negligible_amplitude,
             echo: by_index.map(|t| t.echogenicity),
             transmission,
             crossings: [Crossing::default(); VESSEL_COUNT],
@@ -692,6 +701,7 @@ fn fill_field(
     let bone_top = phantom.bone().map(|b| b.depth_m - b.radius_m - MM);
     let crossings = &scratch.crossings[..crossing_count];
     let [re_a, im_a, re_b, im_b] = &mut scratch.field;
+    let negligible = &scratch.negligible_amplitude;
 
     for col in 0..w {
         let line = col * h..(col + 1) * h;
@@ -788,6 +798,16 @@ fn fill_field(
                 let index = tissue_index(tissue);
                 let echo = scratch.echo[index] * wall_gain * texture.factor(tissue, depth);
                 let amplitude = echo * transmission * scratch.tgc[row];
+                if amplitude < negligible[row] {
+                    // Far below the receiver noise (acoustic shadow, air): the scatterers
+                    // change no grey level, so the lattice is not evaluated.
+                    re_a[row] = 0.0;
+                    im_a[row] = 0.0;
+                    re_b[row] = 0.0;
+                    im_b[row] = 0.0;
+                    transmission *= scratch.transmission[index];
+                    continue;
+                }
                 let r = row as f64;
                 let looks = speckle_lattice(
                     seed,
