@@ -59,6 +59,9 @@ enum Cmd {
     /// Closed-loop experiments on the simulated system (`russ experiment orientation`).
     #[command(subcommand)]
     Experiment(russ::experiment::ExperimentCmd),
+    /// Evaluations (`russ eval seg`: Table I Dice; `russ eval estimator`: switches, glances).
+    #[command(subcommand)]
+    Eval(russ::eval::EvalCmd),
 }
 
 fn load(config: Option<PathBuf>) -> Result<(SystemConfig, PathBuf, Domain), String> {
@@ -83,6 +86,7 @@ fn run(cli: Cli) -> Result<(), String> {
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
         Cmd::Experiment(cmd) => russ::experiment::run(cmd).map_err(|e| e.to_string()),
         Cmd::Dataset(cmd) => russ::dataset_cmd::run_dataset(cmd),
+        Cmd::Eval(cmd) => russ::eval::run(cmd),
         Cmd::Check { config } => {
             let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
             println!("{}: ok ({} services)", config.display(), cfg.services.len());

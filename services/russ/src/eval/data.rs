@@ -1,0 +1,547 @@
+//! The evaluation's inputs: held-out sweeps of a `russ dataset sim` folder (with their gaze
+//! recordings when the dataset has them) and the real validation split of usgra-seg, both at the
+//! segmenter's size.
+//!
+//! The real split follows `models/training/russ_models/data.py` exactly: frames sorted by id,
+//! position `i` validates iff `i % 5 == 4`; images resized bilinearly the way PIL does it (an
+//! antialiasing triangle filter whose support grows with the downscale factor, 8-bit fixed-point
+//! weights, see [`resize_like_pil`]), labels with PIL's nearest rule; label 2 is vessel and each
+//! 4-connected component (SciPy's `ndimage.label` default) of at least [`MIN_INSTANCE_PX`] px is
+//! one vessel instance.
+
+use super::EvalError;
+use ndarray::{Array1, Array2, Array3, Array4, ArrayView2};
+use russ_vision::{ComponentLabeler, Connectivity};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Smallest vessel instance (or visible simulated vessel) at the segmenter's size, px: smaller
+/// components are label noise (the training code's `MIN_INSTANCE_PX`).
+pub const MIN_INSTANCE_PX: usize = 4;
+/// Label of vessel pixels in usgra-seg masks.
+const REAL_VESSEL_LABEL: u8 = 2;
+/// Every `VALIDATION_EVERY`-th real frame (sorted by id, the last of each group) validates.
+const VALIDATION_EVERY: usize = 5;
+
+/// Simulated vessel class of Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum VesselClass {
+    /// Vessel 1 and its branch, vessel 3.
+    Superficial,
+    /// Vessel 2.
+    Deep,
+}
+
+impl VesselClass {
+    /// The class of a simulated vessel id (DATASET.md: 1 superficial, 2 deep, 3 branch of 1).
+    pub fn of(vessel_id: u8) -> Option<Self> {
+        match vessel_id {
+            1 | 3 => Some(VesselClass::Superficial),
+            2 => Some(VesselClass::Deep),
+            _ => None,
+        }
+    }
+}
+
+/// The held-out volunteers when none are named: the last quarter, at least one (of 8: 6 and 7).
+/// The training code (`holdout_volunteers` in `russ_models/data.py`) holds out the same.
+pub fn default_holdout(volunteers: usize) -> Vec<usize> {
+    let held = (volunteers / 4).max(1).min(volunteers);
+    (volunteers - held..volunteers).collect()
+}
+
+/// The part of `index.json` the evaluation reads (readers ignore what they do not know).
+#[derive(Debug, Deserialize)]
+struct IndexFile {
+    format: String,
+    format_version: u32,
+    probe: ProbeEntry,
+    volunteers: Vec<serde_json::Value>,
+    sweeps: Vec<SweepEntry>,
+}
+
+/// The probe's field of view, for the frames' pixel spacing.
+#[derive(Debug, Clone, Copy, Deserialize)]
+struct ProbeEntry {
+    aperture_mm: f64,
+    depth_mm: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct SweepEntry {
+    volunteer: usize,
+    sweep: usize,
+    vessel_ids: Vec<u8>,
+    frames_file: String,
+    masks_file: String,
+    times_file: String,
+    #[serde(default)]
+    extra_files: BTreeMap<String, String>,
+}
+
+/// A simulated dataset's index: where its sweeps are.
+#[derive(Debug)]
+pub struct SimIndex {
+    root: PathBuf,
+    probe: ProbeEntry,
+    /// Number of volunteers in the dataset.
+    pub volunteers: usize,
+    sweeps: Vec<SweepEntry>,
+}
+
+/// Gaze recordings of one sweep (dataset version 2): `R` recordings of its `N` frames.
+#[derive(Debug)]
+pub struct GazeRecordings {
+    /// `[R, N]` intended vessel id per frame (1, 2, 3; 0 none).
+    pub intention: Array2<u8>,
+    /// `[R, N]` vessel actually looked at per frame (differs from the intention in glances).
+    pub target: Array2<u8>,
+    /// `[R, N, S, S]` raw gaze heatmap per frame, value * 255.
+    pub heatmaps: Array4<u8>,
+}
+
+/// One sweep, loaded: frames at full size, vessel masks at the segmenter's size.
+#[derive(Debug)]
+pub struct SimSweep {
+    pub volunteer: usize,
+    pub sweep: usize,
+    /// `[N, H, W]` B-mode frames.
+    pub frames: Array3<u8>,
+    /// `[N, V, s, s]` 0/1 vessel masks at the segmenter's size `s` (nearest, PIL's rule).
+    pub masks: Array4<u8>,
+    /// Vessel id of each `V` index.
+    pub vessel_ids: Vec<u8>,
+    /// `[N]` frame times from the sweep start, s.
+    pub times_s: Array1<f64>,
+    pub gaze: Option<GazeRecordings>,
+}
+
+impl SimSweep {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.shape()[0]
+    }
+
+    /// Whether the sweep has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The mask of vessel `vessel_id` in frame `t` if it is visible (>= [`MIN_INSTANCE_PX`]).
+    pub fn visible_mask(&self, t: usize, vessel_id: u8) -> Option<&[u8]> {
+        let v = self.vessel_ids.iter().position(|&id| id == vessel_id)?;
+        let mask = self.masks.slice(ndarray::s![t, v, .., ..]).to_slice()?;
+        (count_set(mask) >= MIN_INSTANCE_PX).then_some(mask)
+    }
+}
+
+/// Number of non-zero pixels.
+pub fn count_set(mask: &[u8]) -> usize {
+    mask.iter().filter(|&&m| m != 0).count()
+}
+
+fn read_npy<T: ndarray_npy::ReadNpyExt>(path: &Path) -> Result<T, EvalError> {
+    let file = std::fs::File::open(path).map_err(|source| EvalError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    T::read_npy(std::io::BufReader::new(file)).map_err(|e| EvalError::Npy {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+impl SimIndex {
+    /// Reads `root/index.json` (format `russ-sim-dataset`, version 1 or 2).
+    pub fn open(root: &Path) -> Result<Self, EvalError> {
+        let path = root.join("index.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| EvalError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let index: IndexFile = serde_json::from_str(&text).map_err(|e| EvalError::Dataset {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        if index.format != "russ-sim-dataset" || !(1..=2).contains(&index.format_version) {
+            return Err(EvalError::Dataset {
+                path,
+                reason: format!(
+                    "format {:?} version {}, expected \"russ-sim-dataset\" version 1 or 2",
+                    index.format, index.format_version
+                ),
+            });
+        }
+        Ok(SimIndex {
+            root: root.to_path_buf(),
+            probe: index.probe,
+            volunteers: index.volunteers.len(),
+            sweeps: index.sweeps,
+        })
+    }
+
+    /// Pixel spacing `[lateral, axial]` of frames of `hw = [height, width]` px, mm.
+    pub fn spacing_mm(&self, hw: [usize; 2]) -> [f32; 2] {
+        [
+            (self.probe.aperture_mm / hw[1] as f64) as f32,
+            (self.probe.depth_mm / hw[0] as f64) as f32,
+        ]
+    }
+
+    /// `(volunteer, sweep)` of every sweep of the given volunteers, in index order.
+    pub fn sweeps_of(&self, volunteers: &[usize]) -> Vec<(usize, usize)> {
+        self.sweeps
+            .iter()
+            .filter(|s| volunteers.contains(&s.volunteer))
+            .map(|s| (s.volunteer, s.sweep))
+            .collect()
+    }
+
+    /// Loads one sweep with its masks resized to `side x side`.
+    pub fn load(&self, volunteer: usize, sweep: usize, side: usize) -> Result<SimSweep, EvalError> {
+        let entry = self
+            .sweeps
+            .iter()
+            .find(|s| s.volunteer == volunteer && s.sweep == sweep)
+            .ok_or_else(|| EvalError::Dataset {
+                path: self.root.join("index.json"),
+                reason: format!("no sweep {sweep} of volunteer {volunteer}"),
+            })?;
+        let path = |file: &str| self.root.join(file);
+        let frames: Array3<u8> = read_npy(&path(&entry.frames_file))?;
+        let full_masks: Array4<u8> = read_npy(&path(&entry.masks_file))?;
+        let times_s: Array1<f64> = read_npy(&path(&entry.times_file))?;
+        let n = frames.shape()[0];
+        let bad = |file: &str, reason: String| EvalError::Dataset {
+            path: path(file),
+            reason,
+        };
+        if full_masks.shape()[..2] != [n, entry.vessel_ids.len()]
+            || full_masks.shape()[2..] != frames.shape()[1..]
+        {
+            return Err(bad(
+                &entry.masks_file,
+                format!(
+                    "shape {:?}, frames {:?} and {} vessel ids need [{n}, {}, H, W]",
+                    full_masks.shape(),
+                    frames.shape(),
+                    entry.vessel_ids.len(),
+                    entry.vessel_ids.len()
+                ),
+            ));
+        }
+        if times_s.len() != n {
+            return Err(bad(
+                &entry.times_file,
+                format!("{} times for {n} frames", times_s.len()),
+            ));
+        }
+        let [h, w] = [frames.shape()[1], frames.shape()[2]];
+        let mut masks = Array4::<u8>::zeros((n, entry.vessel_ids.len(), side, side));
+        for t in 0..n {
+            for v in 0..entry.vessel_ids.len() {
+                let full = full_masks.slice(ndarray::s![t, v, .., ..]);
+                let mut small = masks.slice_mut(ndarray::s![t, v, .., ..]);
+                let small = small.as_slice_mut().expect("a fresh array is contiguous");
+                resize_nearest(full, [h, w], small, side);
+            }
+        }
+        let gaze = match (
+            entry.extra_files.get("gaze_intention"),
+            entry.extra_files.get("gaze_target"),
+            entry.extra_files.get("gaze_heatmaps"),
+        ) {
+            (Some(i), Some(t), Some(hm)) => {
+                let gaze = GazeRecordings {
+                    intention: read_npy(&path(i))?,
+                    target: read_npy(&path(t))?,
+                    heatmaps: read_npy(&path(hm))?,
+                };
+                let r = gaze.intention.shape()[0];
+                let hs = gaze.heatmaps.shape();
+                if gaze.intention.shape() != [r, n]
+                    || gaze.target.shape() != [r, n]
+                    || hs[..2] != [r, n]
+                    || hs[2] != hs[3]
+                    || hs[2] == 0
+                {
+                    return Err(bad(
+                        hm,
+                        format!(
+                            "gaze shapes intention {:?}, target {:?}, heatmaps {:?} do not \
+                             fit [R, {n}] and [R, {n}, S, S]",
+                            gaze.intention.shape(),
+                            gaze.target.shape(),
+                            hs
+                        ),
+                    ));
+                }
+                Some(gaze)
+            }
+            _ => None,
+        };
+        Ok(SimSweep {
+            volunteer,
+            sweep,
+            frames,
+            masks,
+            vessel_ids: entry.vessel_ids.clone(),
+            times_s,
+            gaze,
+        })
+    }
+}
+
+/// Nearest-neighbour resize of a label image to `side x side` with PIL's rule: destination
+/// `d` reads source `floor((d + 0.5) * src / dst)`.
+fn resize_nearest(src: ArrayView2<u8>, src_hw: [usize; 2], dst: &mut [u8], side: usize) {
+    for (r, row) in dst.chunks_exact_mut(side).enumerate() {
+        let sr = (((r as f64 + 0.5) * src_hw[0] as f64 / side as f64) as usize).min(src_hw[0] - 1);
+        for (c, out) in row.iter_mut().enumerate() {
+            let sc =
+                (((c as f64 + 0.5) * src_hw[1] as f64 / side as f64) as usize).min(src_hw[1] - 1);
+            *out = src[[sr, sc]];
+        }
+    }
+}
+
+/// Fixed-point precision of PIL's 8-bit resampling weights (`PRECISION_BITS` in Resample.c).
+const PIL_PRECISION_BITS: u32 = 32 - 8 - 2;
+
+/// One axis of PIL's bilinear resampling: per destination index, the first source index and
+/// the fixed-point weights (PIL `precompute_coeffs` + `normalize_coeffs_8bpc`).
+fn pil_bilinear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, Vec<i64>)> {
+    let scale = src_len as f64 / dst_len as f64;
+    let filter_scale = scale.max(1.0);
+    // The triangle filter has support 1, stretched by the downscale factor (antialiasing).
+    let support = filter_scale;
+    (0..dst_len)
+        .map(|d| {
+            let centre = (d as f64 + 0.5) * scale;
+            let lo = ((centre - support + 0.5) as i64).max(0) as usize;
+            let hi = ((centre + support + 0.5) as i64).min(src_len as i64) as usize;
+            let weights: Vec<f64> = (lo..hi)
+                .map(|x| {
+                    let u = ((x as f64 - centre + 0.5) / filter_scale).abs();
+                    if u < 1.0 { 1.0 - u } else { 0.0 }
+                })
+                .collect();
+            let total: f64 = weights.iter().sum();
+            let fixed = weights
+                .iter()
+                .map(|w| {
+                    let k = if total != 0.0 { w / total } else { *w };
+                    let scaled = k * f64::from(1u32 << PIL_PRECISION_BITS);
+                    if scaled < 0.0 {
+                        (scaled - 0.5) as i64
+                    } else {
+                        (scaled + 0.5) as i64
+                    }
+                })
+                .collect();
+            (lo, fixed)
+        })
+        .collect()
+}
+
+/// Resizes an 8-bit grey image like PIL's `Image.resize((w, h), Image.BILINEAR)`: horizontal
+/// pass into an 8-bit intermediate, then vertical, each with PIL's fixed-point weights and
+/// rounding, so the result is PIL's to within rounding of the weights (measured: see the
+/// evaluation report). Not for the hot path: it allocates its taps.
+pub fn resize_like_pil(src: &[u8], src_hw: [usize; 2], dst_hw: [usize; 2]) -> Vec<u8> {
+    let [sh, sw] = src_hw;
+    let [dh, dw] = dst_hw;
+    let clip = |acc: i64| (acc >> PIL_PRECISION_BITS).clamp(0, 255) as u8;
+    let half = 1i64 << (PIL_PRECISION_BITS - 1);
+    let x_taps = pil_bilinear_taps(sw, dw);
+    let mut horizontal = vec![0u8; sh * dw];
+    for (src_row, out_row) in src.chunks_exact(sw).zip(horizontal.chunks_exact_mut(dw)) {
+        for ((lo, weights), out) in x_taps.iter().zip(out_row.iter_mut()) {
+            let acc: i64 = weights
+                .iter()
+                .zip(&src_row[*lo..])
+                .map(|(k, &p)| k * i64::from(p))
+                .sum();
+            *out = clip(acc + half);
+        }
+    }
+    let y_taps = pil_bilinear_taps(sh, dh);
+    let mut out = vec![0u8; dh * dw];
+    for ((lo, weights), out_row) in y_taps.iter().zip(out.chunks_exact_mut(dw)) {
+        for (x, value) in out_row.iter_mut().enumerate() {
+            let acc: i64 = weights
+                .iter()
+                .enumerate()
+                .map(|(j, k)| k * i64::from(horizontal[(lo + j) * dw + x]))
+                .sum();
+            *value = clip(acc + half);
+        }
+    }
+    out
+}
+
+/// One real validation frame at the segmenter's size.
+#[derive(Debug)]
+pub struct RealFrame {
+    /// File stem (the frame id).
+    pub id: String,
+    /// `side x side` grey image, PIL-resized.
+    pub image: Vec<u8>,
+    /// Each vessel instance's 0/1 mask, `side x side`.
+    pub instances: Vec<Vec<u8>>,
+}
+
+/// Reads an 8-bit PNG's raw sample values (palette indices for an indexed PNG: the label ids
+/// of a usgra-seg mask), one channel.
+fn read_png_labels(path: &Path) -> Result<(Vec<u8>, [usize; 2]), EvalError> {
+    let bad = |reason: String| EvalError::Dataset {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let file = std::fs::File::open(path).map_err(|source| EvalError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = decoder.read_info().map_err(|e| bad(e.to_string()))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| bad("image too large".into()))?;
+    let mut buf = vec![0u8; size];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| bad(e.to_string()))?;
+    if info.bit_depth != png::BitDepth::Eight
+        || !matches!(
+            info.color_type,
+            png::ColorType::Indexed | png::ColorType::Grayscale
+        )
+    {
+        return Err(bad(format!(
+            "label image is {:?} {:?}, expected 8-bit indexed or grayscale",
+            info.color_type, info.bit_depth
+        )));
+    }
+    let (w, h) = (info.width as usize, info.height as usize);
+    let labels = buf
+        .chunks(info.line_size)
+        .take(h)
+        .flat_map(|row| row[..w].iter().copied())
+        .collect();
+    Ok((labels, [h, w]))
+}
+
+/// The real validation split of usgra-seg at `root` (`images/*.png`, `masks/*.png`), resized
+/// to `side x side` (see the module doc).
+pub fn load_real_validation(root: &Path, side: usize) -> Result<Vec<RealFrame>, EvalError> {
+    let images_dir = root.join("images");
+    let read_dir = std::fs::read_dir(&images_dir).map_err(|source| EvalError::Io {
+        path: images_dir.clone(),
+        source,
+    })?;
+    let mut images: Vec<PathBuf> = read_dir
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    images.sort();
+    if images.is_empty() {
+        return Err(EvalError::Dataset {
+            path: images_dir,
+            reason: "no PNG images".into(),
+        });
+    }
+    let mut labeler = ComponentLabeler::new(side, side)?;
+    let mut frames = Vec::new();
+    for image_path in images
+        .iter()
+        .skip(VALIDATION_EVERY - 1)
+        .step_by(VALIDATION_EVERY)
+    {
+        let grey = russ_sim::image::read_png_gray(image_path).map_err(|e| EvalError::Dataset {
+            path: image_path.clone(),
+            reason: e.to_string(),
+        })?;
+        let image = resize_like_pil(&grey.pixels, [grey.height, grey.width], [side, side]);
+        let name = image_path.file_name().expect("listed file");
+        let (labels, hw) = read_png_labels(&root.join("masks").join(name))?;
+        let mut vessel = vec![0u8; side * side];
+        let labels = ArrayView2::from_shape(hw, &labels).expect("length checked by the decoder");
+        resize_nearest(labels, hw, &mut vessel, side);
+        vessel
+            .iter_mut()
+            .for_each(|v| *v = u8::from(*v == REAL_VESSEL_LABEL));
+        let components = labeler.label(&vessel, Connectivity::Four)?.to_vec();
+        let instances = components
+            .iter()
+            .filter(|c| c.area_px as usize >= MIN_INSTANCE_PX)
+            .map(|c| {
+                labeler
+                    .labels()
+                    .iter()
+                    .map(|&l| u8::from(l == c.label))
+                    .collect()
+            })
+            .collect();
+        frames.push(RealFrame {
+            id: image_path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            image,
+            instances,
+        });
+    }
+    Ok(frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn holdout_is_the_last_quarter_and_at_least_one() {
+        assert_eq!(default_holdout(8), vec![6, 7]);
+        assert_eq!(default_holdout(3), vec![2]);
+        assert_eq!(default_holdout(1), vec![0]);
+        assert_eq!(default_holdout(9), vec![7, 8]);
+    }
+
+    #[test]
+    fn vessel_classes() {
+        assert_eq!(VesselClass::of(1), Some(VesselClass::Superficial));
+        assert_eq!(VesselClass::of(3), Some(VesselClass::Superficial));
+        assert_eq!(VesselClass::of(2), Some(VesselClass::Deep));
+        assert_eq!(VesselClass::of(0), None);
+    }
+
+    #[test]
+    fn pil_resize_averages_with_the_widened_triangle() {
+        // 4x downscale of a constant stays constant; a step is smoothed over the support.
+        let constant = vec![77u8; 16 * 16];
+        assert!(
+            resize_like_pil(&constant, [16, 16], [4, 4])
+                .iter()
+                .all(|&v| v == 77)
+        );
+        let step: Vec<u8> = (0..16).map(|x| if x < 8 { 0 } else { 255 }).collect();
+        let out = resize_like_pil(&step, [1, 16], [1, 4]);
+        // Outer outputs are pure; the inner two see part of the other side (weights 1/32 + 3/32 +
+        // 5/32 + 7/32 of a triangle 8 px wide, normalised over the taps inside the image).
+        assert_eq!(out[0], 0);
+        assert_eq!(out[3], 255);
+        assert!(out[1] > 0 && out[1] < 64, "{out:?}");
+        assert_eq!(u16::from(out[1]) + u16::from(out[2]), 255, "{out:?}");
+    }
+
+    #[test]
+    fn nearest_reads_the_pixel_centre_rule() {
+        let src: Vec<u8> = (0..16).collect();
+        let view = ArrayView2::from_shape([4, 4], &src).unwrap();
+        let mut dst = [0u8; 4];
+        resize_nearest(view, [4, 4], &mut dst, 2);
+        // floor((d + 0.5) * 2) = 1, 3.
+        assert_eq!(dst, [5, 7, 13, 15]);
+    }
+}

@@ -1,0 +1,364 @@
+//! The models of the evaluation, run through the services' own code: the segmenter service's
+//! [`Segmenter`] (resize, network, threshold), the estimator service's [`AttentionEstimator`]
+//! (learned or heuristic) fed by the history service's [`WindowAssembler`], and the pseudo
+//! heatmaps of `russ-vision`.
+
+use super::EvalError;
+use super::data::{RealFrame, SimSweep};
+use russ_config::{SegmenterMode, SystemConfig};
+use russ_estimator::{AttentionEstimator, EstimatorSizes, HeuristicEstimator, ModelEstimator};
+use russ_history::{WindowAssembler, WindowSizes};
+use russ_infer::{Manifest, Model, ModelEntry, ModelRole, Runtime, Variant};
+use russ_segmenter::Segmenter;
+use russ_vision::heatmap::REFERENCE_SIDE_PX;
+use russ_vision::pseudo::seeded_rng;
+use russ_vision::{HeatmapParams, PseudoHeatmapGenerator, PseudoHeatmapParams, resize_bilinear};
+
+/// Points per pseudo heatmap: the training code's `POINTS` (russ_models/heatmap.py), so the
+/// segmenter is scored with the guidance it was trained on (russ-vision's default is 20).
+const TRAINING_PSEUDO_POINTS: usize = 50;
+
+/// Pixel spacing handed to the segmenter for real frames, mm. usgra-seg does not give one; the
+/// segmenter only uses it for the confidence map and the target's size in mm, which the
+/// evaluation does not read.
+const REAL_NOMINAL_SPACING_MM: [f32; 2] = [0.3, 0.3];
+
+/// Name, trained flag and validation Dice of a model, for the reports.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ModelInfo {
+    pub name: String,
+    pub trained: bool,
+    pub validation_dice: Option<f64>,
+}
+
+impl From<&ModelEntry> for ModelInfo {
+    fn from(entry: &ModelEntry) -> Self {
+        ModelInfo {
+            name: entry.name.clone(),
+            trained: entry.trained,
+            validation_dice: entry.validation_dice,
+        }
+    }
+}
+
+/// The runtime, the manifest and the chosen entries.
+pub struct Models {
+    runtime: Runtime,
+    manifest: Manifest,
+    config: SystemConfig,
+    segmenter: ModelEntry,
+    unet: ModelEntry,
+    estimator: ModelEntry,
+    /// Side of the segmenter's input and output, px.
+    pub seg_side: usize,
+    pub estimator_sizes: EstimatorSizes,
+}
+
+/// The square side of a `[1, 1, s, s]` tensor.
+fn square_side(entry: &ModelEntry, shape: &[usize]) -> Result<usize, EvalError> {
+    match shape {
+        [1, 1, h, w] if h == w => Ok(*h),
+        [1, 1, _, h, w] if h == w => Ok(*h),
+        _ => Err(EvalError::Model(format!(
+            "model `{}` has a tensor of shape {shape:?}, the evaluation needs [1, 1, s, s] \
+             or [1, 1, T, s, s]",
+            entry.name
+        ))),
+    }
+}
+
+impl Models {
+    /// Looks up the variant's segmenter, U-Net baseline and estimator in the manifest of
+    /// `config.models.runtime` and starts ONNX Runtime.
+    pub fn open(config: &SystemConfig, variant: Variant) -> Result<Self, EvalError> {
+        let params = &config.models.runtime;
+        let runtime = Runtime::init(params)?;
+        let manifest = Manifest::load(&params.manifest)?;
+        let segmenter = manifest.find(ModelRole::Segmenter, variant)?.clone();
+        let unet = manifest.find(ModelRole::UnetBaseline, variant)?.clone();
+        let estimator = manifest.find(ModelRole::Estimator, variant)?.clone();
+        let seg_side = square_side(&segmenter, &segmenter.inputs[0].shape)?;
+        let history = &estimator.inputs[0].shape;
+        let estimator_sizes = EstimatorSizes {
+            frames: history.get(2).copied().unwrap_or(0),
+            side: square_side(&estimator, history)?,
+            out_side: seg_side,
+        };
+        Ok(Models {
+            runtime,
+            manifest,
+            config: config.clone(),
+            segmenter,
+            unet,
+            estimator,
+            seg_side,
+            estimator_sizes,
+        })
+    }
+
+    pub fn info(&self) -> [(&'static str, ModelInfo); 3] {
+        [
+            ("segmenter", (&self.segmenter).into()),
+            ("unet_baseline", (&self.unet).into()),
+            ("estimator", (&self.estimator).into()),
+        ]
+    }
+
+    /// The segmenter service's [`Segmenter`] for frames of `frame_hw` px: gaze-guided, or the
+    /// image-only U-Net for [`SegmenterMode::Baseline`].
+    pub fn segmenter(
+        &self,
+        mode: SegmenterMode,
+        frame_hw: [usize; 2],
+    ) -> Result<Segmenter, EvalError> {
+        let entry = match mode {
+            SegmenterMode::Guided => &self.segmenter,
+            SegmenterMode::Baseline => &self.unet,
+        };
+        let model = Model::from_entry(&self.runtime, &self.manifest, entry)?;
+        Ok(Segmenter::new(
+            model,
+            mode,
+            self.config.models.target,
+            self.seg_side,
+            frame_hw,
+            &self.config.models.confidence,
+        )?)
+    }
+
+    /// The learned estimator, as the estimator service runs it.
+    pub fn learned_estimator(&self) -> Result<AttentionEstimator, EvalError> {
+        let model = Model::from_entry(&self.runtime, &self.manifest, &self.estimator)?;
+        Ok(AttentionEstimator::Model(Box::new(ModelEstimator::new(
+            model,
+            self.estimator_sizes,
+        )?)))
+    }
+
+    /// The dwell-time heuristic with the config's `[models.heuristic]`.
+    pub fn heuristic_estimator(&self) -> Result<AttentionEstimator, EvalError> {
+        let s = self.estimator_sizes;
+        Ok(AttentionEstimator::Heuristic(Box::new(
+            HeuristicEstimator::new(s.frames, s.side, s.out_side, &self.config.models.heuristic)
+                .map_err(russ_estimator::EstimatorError::from)?,
+        )))
+    }
+
+    /// The history service's window assembler for the estimator's sizes.
+    pub fn window_assembler(&self) -> Result<WindowAssembler, EvalError> {
+        let s = self.estimator_sizes;
+        Ok(WindowAssembler::new(WindowSizes {
+            frames: s.frames,
+            side_px: s.side,
+            mask_side_px: self.seg_side,
+            max_mask_lag_frames: self.config.history.max_mask_lag_frames,
+        })?)
+    }
+}
+
+/// A stateless seed mixer (SplitMix64 finaliser): one fixed seed per sample, independent of
+/// which other samples are evaluated.
+pub fn sample_seed(parts: &[u64]) -> u64 {
+    parts.iter().fold(0x9e37_79b9_7f4a_7c15u64, |acc, &p| {
+        let mut z = acc ^ p.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    })
+}
+
+/// Pseudo heatmaps as the segmenter was trained with them: drawn at the paper's 256 x 256
+/// (eqs. 1-2, [`TRAINING_PSEUDO_POINTS`] points) and resized bilinearly to the segmenter's side
+/// (a 2x2 mean for 256 -> 128, the training code's average pooling).
+pub struct PseudoHeatmaps {
+    generator: PseudoHeatmapGenerator,
+    full: Vec<f32>,
+    seg_side: usize,
+}
+
+impl PseudoHeatmaps {
+    pub fn new(seg_side: usize) -> Result<Self, EvalError> {
+        let side = REFERENCE_SIDE_PX;
+        let heatmap = HeatmapParams {
+            height_px: side,
+            width_px: side,
+            ..HeatmapParams::default()
+        };
+        let params = PseudoHeatmapParams {
+            points: TRAINING_PSEUDO_POINTS,
+            ..PseudoHeatmapParams::default()
+        };
+        Ok(PseudoHeatmaps {
+            generator: PseudoHeatmapGenerator::new(&heatmap, &params)?,
+            full: vec![0.0; side * side],
+            seg_side,
+        })
+    }
+
+    /// Draws the map of the vessel `mask` (`seg_side^2`, its label centre is the mask's
+    /// centroid) with the sample's `seed` into `out` (`seg_side^2`).
+    pub fn draw(&mut self, mask: &[u8], seed: u64, out: &mut [f32]) -> Result<(), EvalError> {
+        let side = self.seg_side;
+        let (mut n, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
+        for (i, _) in mask.iter().enumerate().filter(|&(_, &m)| m != 0) {
+            n += 1.0;
+            sx += (i % side) as f64 + 0.5;
+            sy += (i / side) as f64 + 0.5;
+        }
+        if n == 0.0 {
+            out.fill(0.0);
+            return Ok(());
+        }
+        let scale = REFERENCE_SIDE_PX as f64 / side as f64;
+        let centre = [sx / n * scale, sy / n * scale];
+        self.generator
+            .generate(&mut seeded_rng(seed), centre, &mut self.full)?;
+        let full = [REFERENCE_SIDE_PX; 2];
+        resize_bilinear(&self.full, full, out, [side, side])?;
+        Ok(())
+    }
+}
+
+/// Runs `segmenter` on a real frame (already at the segmenter's size).
+pub fn segment_real(
+    segmenter: &mut Segmenter,
+    frame: &RealFrame,
+    attention: Option<&[f32]>,
+    mask: &mut [u8],
+) -> Result<(), EvalError> {
+    segmenter.segment(&frame.image, REAL_NOMINAL_SPACING_MM, attention, mask)?;
+    Ok(())
+}
+
+/// The raw gaze heatmap of recording `r`, frame `t` as f32 in `[0, 1]` at `side` px (resized
+/// bilinearly when the dataset's heatmaps have another size).
+pub fn gaze_heatmap(
+    sweep: &SimSweep,
+    r: usize,
+    t: usize,
+    side: usize,
+    scratch: &mut Vec<f32>,
+    out: &mut [f32],
+) -> Result<(), EvalError> {
+    let gaze = sweep
+        .gaze
+        .as_ref()
+        .expect("caller checked the gaze recordings");
+    let stored = gaze.heatmaps.slice(ndarray::s![r, t, .., ..]);
+    let s = stored.shape()[0];
+    if s == side {
+        for (o, &v) in out.iter_mut().zip(stored.iter()) {
+            *o = f32::from(v) / 255.0;
+        }
+    } else {
+        scratch.clear();
+        scratch.extend(stored.iter().map(|&v| f32::from(v) / 255.0));
+        resize_bilinear(scratch.as_slice(), [s, s], out, [side, side])?;
+    }
+    Ok(())
+}
+
+/// Replays recording `r` of `sweep` through time as the live system does: for each frame `t`
+/// the gaze heatmap of `t` and the newest earlier mask go into the history window, the
+/// estimator turns the window into attention, the segmenter segments frame `t` with it and its
+/// mask is fed back. `on_frame(t, attention, mask)` sees every frame.
+pub struct Replay {
+    /// An empty assembler, copied at the start of every recording.
+    empty: WindowAssembler,
+    assembler: WindowAssembler,
+    window: Vec<f32>,
+    gaze: Vec<f32>,
+    gaze_scratch: Vec<f32>,
+    attention: Vec<f32>,
+    mask: Vec<u8>,
+    history_side: usize,
+}
+
+impl Replay {
+    pub fn new(models: &Models) -> Result<Self, EvalError> {
+        let assembler = models.window_assembler()?;
+        let s = models.estimator_sizes;
+        Ok(Replay {
+            window: vec![0.0; assembler.window_len()],
+            empty: assembler.clone(),
+            assembler,
+            gaze: vec![0.0; s.side * s.side],
+            gaze_scratch: Vec::new(),
+            attention: vec![0.0; models.seg_side * models.seg_side],
+            mask: vec![0; models.seg_side * models.seg_side],
+            history_side: s.side,
+        })
+    }
+
+    /// See the type's doc. The window starts empty (zeros) for every recording.
+    pub fn run(
+        &mut self,
+        sweep: &SimSweep,
+        r: usize,
+        spacing_mm: [f32; 2],
+        estimator: &mut AttentionEstimator,
+        segmenter: &mut Segmenter,
+        mut on_frame: impl FnMut(usize, &[f32], &[u8]),
+    ) -> Result<(), EvalError> {
+        self.assembler.clone_from(&self.empty);
+        for t in 0..sweep.len() {
+            gaze_heatmap(
+                sweep,
+                r,
+                t,
+                self.history_side,
+                &mut self.gaze_scratch,
+                &mut self.gaze,
+            )?;
+            self.assembler.add_heatmap(t as u64, &self.gaze)?;
+            self.assembler.write_window(&mut self.window)?;
+            estimator.estimate(&self.window, &mut self.attention)?;
+            let frame = sweep
+                .frames
+                .slice(ndarray::s![t, .., ..])
+                .to_slice()
+                .expect("standard layout");
+            segmenter.segment(frame, spacing_mm, Some(&self.attention), &mut self.mask)?;
+            self.assembler.add_mask(t as u64, &self.mask)?;
+            on_frame(t, &self.attention, &self.mask);
+        }
+        Ok(())
+    }
+}
+
+/// The order recordings are taken in when only some are evaluated: switching ones first (odd
+/// `r`), alternating between the two start vessels (`r < R/2` start on vessel 1), so that two
+/// recordings already hold both start vessels and a deliberate switch each.
+pub fn recording_order(recordings: usize) -> Vec<usize> {
+    let half = recordings / 2;
+    let mut order = Vec::with_capacity(recordings);
+    for k in (1..half).step_by(2).chain((0..half).step_by(2)) {
+        order.push(k);
+        order.push(half + k);
+    }
+    // An odd count leaves the last recording.
+    order.extend(2 * half..recordings);
+    order
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recording_order_interleaves_start_vessels_and_puts_switches_first() {
+        assert_eq!(recording_order(8), vec![1, 5, 3, 7, 0, 4, 2, 6]);
+        assert_eq!(recording_order(2), vec![0, 1]);
+        assert_eq!(recording_order(3), vec![0, 1, 2]);
+        let mut all = recording_order(10);
+        all.sort();
+        assert_eq!(all, (0..10).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn sample_seeds_differ_per_sample_and_repeat() {
+        assert_eq!(sample_seed(&[1, 2, 3]), sample_seed(&[1, 2, 3]));
+        assert_ne!(sample_seed(&[1, 2, 3]), sample_seed(&[1, 3, 2]));
+        assert_ne!(sample_seed(&[0]), sample_seed(&[0, 0]));
+    }
+}

@@ -1,0 +1,477 @@
+//! The tables of the evaluation and the files they are written to: `dice.md`/`dice.json`
+//! (Table I) and `estimator.md`/`estimator.json` (false switches and switch latency).
+
+use super::EvalError;
+use super::pipeline::ModelInfo;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Mean, standard deviation (population, ddof 0) and count of a set of scores.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Summary {
+    pub mean: f64,
+    pub std: f64,
+    pub n: usize,
+}
+
+impl Summary {
+    /// `None` for no values.
+    pub fn of(values: &[f64]) -> Option<Summary> {
+        if values.is_empty() {
+            return None;
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+        Some(Summary {
+            mean,
+            std: var.sqrt(),
+            n: values.len(),
+        })
+    }
+
+    fn cell(summary: Option<Summary>, digits: usize) -> String {
+        summary.map_or_else(
+            || "n/a".into(),
+            |s| format!("{:.d$} ± {:.d$} (n={})", s.mean, s.std, s.n, d = digits),
+        )
+    }
+}
+
+/// A row of Table I: what guided the segmenter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Row {
+    UnetBaseline,
+    Pseudo,
+    RawGaze,
+    EstimatedLearned,
+    EstimatedHeuristic,
+    Zero,
+}
+
+impl Row {
+    pub const ALL: [Row; 6] = [
+        Row::UnetBaseline,
+        Row::Pseudo,
+        Row::RawGaze,
+        Row::EstimatedLearned,
+        Row::EstimatedHeuristic,
+        Row::Zero,
+    ];
+
+    fn label(self) -> &'static str {
+        match self {
+            Row::UnetBaseline => "U-Net baseline (image only, cannot choose)",
+            Row::Pseudo => "gaze-guided + pseudo heatmap",
+            Row::RawGaze => "gaze-guided + raw gaze heatmap",
+            Row::EstimatedLearned => "gaze-guided + estimated attention (learned estimator)",
+            Row::EstimatedHeuristic => "gaze-guided + estimated attention (dwell-time heuristic)",
+            Row::Zero => "gaze-guided + zero heatmap (scored against all vessels)",
+        }
+    }
+
+    /// Whether the row needs gaze recordings (so it is n/a on the real images).
+    pub fn needs_gaze(self) -> bool {
+        matches!(
+            self,
+            Row::RawGaze | Row::EstimatedLearned | Row::EstimatedHeuristic
+        )
+    }
+}
+
+/// A column of Table I: which samples a row is scored on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Column {
+    SimSuperficial,
+    SimDeep,
+    /// Both classes pooled; for the zero row: every visible vessel of a frame (union), per frame.
+    SimAll,
+    /// Per vessel instance; for the zero row: every instance of a frame (union), per frame.
+    Real,
+}
+
+impl Column {
+    const ALL: [Column; 4] = [
+        Column::SimSuperficial,
+        Column::SimDeep,
+        Column::SimAll,
+        Column::Real,
+    ];
+
+    fn label(self) -> &'static str {
+        match self {
+            Column::SimSuperficial => "sim superficial",
+            Column::SimDeep => "sim deep",
+            Column::SimAll => "sim all",
+            Column::Real => "real (per instance)",
+        }
+    }
+}
+
+/// Dice scores collected per row and column.
+#[derive(Debug, Default)]
+pub struct DiceTable {
+    scores: BTreeMap<(Row, Column), Vec<f64>>,
+}
+
+impl DiceTable {
+    pub fn add(&mut self, row: Row, column: Column, dice: f32) {
+        self.scores
+            .entry((row, column))
+            .or_default()
+            .push(f64::from(dice));
+    }
+
+    pub fn summary(&self, row: Row, column: Column) -> Option<Summary> {
+        self.scores.get(&(row, column)).and_then(|v| Summary::of(v))
+    }
+}
+
+/// What was evaluated, for the reports' headers.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RunInfo {
+    pub models: BTreeMap<String, ModelInfo>,
+    pub sim: Option<SimInfo>,
+    pub real: Option<RealInfo>,
+    pub command: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SimInfo {
+    pub dataset: String,
+    pub holdout_volunteers: Vec<usize>,
+    pub holdout_rule: String,
+    pub sweeps: Vec<String>,
+    pub frame_stride: usize,
+    pub recordings: Vec<String>,
+    /// Why the gaze rows are empty, when they are.
+    pub gaze_missing: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RealInfo {
+    pub dataset: String,
+    pub split_rule: String,
+    pub frames: usize,
+    pub instances: usize,
+    pub resize: String,
+}
+
+#[derive(Serialize)]
+struct DiceJson<'a> {
+    format: &'static str,
+    version: u32,
+    threshold: f32,
+    empty_empty_dice: f32,
+    std: &'static str,
+    run: &'a RunInfo,
+    rows: Vec<DiceRowJson>,
+}
+
+#[derive(Serialize)]
+struct DiceRowJson {
+    row: Row,
+    label: &'static str,
+    cells: BTreeMap<Column, Option<Summary>>,
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), EvalError> {
+    std::fs::write(path, text).map_err(|source| EvalError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn models_md(run: &RunInfo) -> String {
+    let mut md =
+        String::from("| role | model | trained | manifest validation Dice |\n|---|---|---|---|\n");
+    for (role, m) in &run.models {
+        let _ = writeln!(
+            md,
+            "| {role} | `{}` | {} | {} |",
+            m.name,
+            if m.trained {
+                "yes"
+            } else {
+                "**no: its numbers mean nothing**"
+            },
+            m.validation_dice
+                .map_or_else(|| "-".into(), |d| format!("{d:.3}"))
+        );
+    }
+    md
+}
+
+fn sim_md(run: &RunInfo) -> String {
+    let mut md = String::new();
+    if let Some(sim) = &run.sim {
+        let _ = writeln!(
+            md,
+            "- simulated: `{}`, held-out volunteers {:?} ({}); sweeps {}; every {} frame(s) \
+             scored; recordings {}{}",
+            sim.dataset,
+            sim.holdout_volunteers,
+            sim.holdout_rule,
+            sim.sweeps.join(", "),
+            sim.frame_stride,
+            if sim.recordings.is_empty() {
+                "none".into()
+            } else {
+                sim.recordings.join(", ")
+            },
+            sim.gaze_missing
+                .as_ref()
+                .map_or_else(String::new, |m| format!(" (gaze rows n/a: {m})"))
+        );
+    }
+    if let Some(real) = &run.real {
+        let _ = writeln!(
+            md,
+            "- real: `{}`, {}: {} frames, {} vessel instances; {}",
+            real.dataset, real.split_rule, real.frames, real.instances, real.resize
+        );
+    }
+    md
+}
+
+/// Writes `dice.json` and `dice.md` into `out`; returns the markdown.
+pub fn write_dice(out: &Path, run: &RunInfo, table: &DiceTable) -> Result<String, EvalError> {
+    let rows: Vec<DiceRowJson> = Row::ALL
+        .iter()
+        .map(|&row| DiceRowJson {
+            row,
+            label: row.label(),
+            cells: Column::ALL
+                .iter()
+                .map(|&c| (c, table.summary(row, c)))
+                .collect(),
+        })
+        .collect();
+    let json = DiceJson {
+        format: "russ-eval-dice",
+        version: 1,
+        threshold: 0.5,
+        empty_empty_dice: 1.0,
+        std: "population (ddof 0)",
+        run,
+        rows,
+    };
+    let text = serde_json::to_string_pretty(&json).map_err(|e| EvalError::Report(e.to_string()))?;
+    write_file(&out.join("dice.json"), &(text + "\n"))?;
+
+    let mut md = String::from("# Segmentation Dice (Table I)\n\n");
+    md += &models_md(run);
+    md += "\n";
+    md += &sim_md(run);
+    md += "\nDice of the mask thresholded at 0.5, mean ± std (population) (n samples). A sample \
+           is one target vessel in one frame: in simulation every visible vessel (>= 4 px at the \
+           segmenter's size) of every scored frame for the baseline and pseudo rows, and the \
+           *intended* vessel of every scored frame of every evaluated gaze recording for the \
+           gaze rows; on the real split every vessel instance. Superficial = vessels 1 and 3 \
+           (its branch), deep = vessel 2. The U-Net cannot choose a vessel: its whole mask is \
+           scored against the target. The zero-heatmap row is scored per frame against the \
+           union of all vessels (its \"sim all\" and \"real\" cells). Two empty masks would \
+           score 1; no sample has an empty target.\n\n";
+    md += "| row |";
+    for c in Column::ALL {
+        let _ = write!(md, " {} |", c.label());
+    }
+    md += "\n|---|---|---|---|---|\n";
+    for row in Row::ALL {
+        let _ = write!(md, "| {} |", row.label());
+        for c in Column::ALL {
+            let cell = match (row, c) {
+                (Row::Zero, Column::SimSuperficial | Column::SimDeep) => {
+                    "(all vessels only)".into()
+                }
+                (r, Column::Real) if r.needs_gaze() => "n/a (no gaze on real images)".into(),
+                _ => Summary::cell(table.summary(row, c), 3),
+            };
+            let _ = write!(md, " {cell} |");
+        }
+        md += "\n";
+    }
+    let _ = writeln!(md, "\nCommand: `{}`", run.command);
+    write_file(&out.join("dice.md"), &md)?;
+    Ok(md)
+}
+
+/// Glance and switch statistics of one attention source.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct FollowStats {
+    pub glances: usize,
+    pub false_switches: usize,
+    pub switches: usize,
+    pub followed: usize,
+    pub latencies_ms: Vec<f64>,
+    /// Frames whose intended vessel was visible, and of those, the frames attending it.
+    pub frames_with_intention: usize,
+    pub frames_on_intention: usize,
+}
+
+/// Which attention the statistics are of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    RawGaze,
+    Heuristic,
+    Learned,
+}
+
+impl Source {
+    pub const ALL: [Source; 3] = [Source::RawGaze, Source::Heuristic, Source::Learned];
+
+    fn label(self) -> &'static str {
+        match self {
+            Source::RawGaze => "raw gaze heatmap",
+            Source::Heuristic => "dwell-time heuristic",
+            Source::Learned => "learned estimator",
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct SourceJson<'a> {
+    source: Source,
+    label: &'static str,
+    false_switch_rate: Option<f64>,
+    missed_switches: usize,
+    latency_ms: Option<Summary>,
+    latency_median_ms: Option<f64>,
+    on_intention_fraction: Option<f64>,
+    #[serde(flatten)]
+    stats: &'a FollowStats,
+}
+
+fn ratio(a: usize, b: usize) -> Option<f64> {
+    (b > 0).then(|| a as f64 / b as f64)
+}
+
+fn median(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let mid = sorted.len() / 2;
+    Some(if sorted.len().is_multiple_of(2) {
+        (sorted[mid - 1] + sorted[mid]) / 2.0
+    } else {
+        sorted[mid]
+    })
+}
+
+/// Writes `estimator.json` and `estimator.md`; returns the markdown.
+pub fn write_estimator(
+    out: &Path,
+    run: &RunInfo,
+    stats: &BTreeMap<Source, FollowStats>,
+) -> Result<String, EvalError> {
+    let empty = FollowStats::default();
+    let sources: Vec<SourceJson> = Source::ALL
+        .iter()
+        .map(|&source| {
+            let s = stats.get(&source).unwrap_or(&empty);
+            SourceJson {
+                source,
+                label: source.label(),
+                false_switch_rate: ratio(s.false_switches, s.glances),
+                missed_switches: s.switches - s.followed,
+                latency_ms: Summary::of(&s.latencies_ms),
+                latency_median_ms: median(&s.latencies_ms),
+                on_intention_fraction: ratio(s.frames_on_intention, s.frames_with_intention),
+                stats: s,
+            }
+        })
+        .collect();
+    let json = serde_json::json!({
+        "format": "russ-eval-estimator",
+        "version": 1,
+        "definitions": {
+            "attended_vessel": "vessel whose ground-truth mask holds the largest share of the attention mass; none if the attention maximum < 0.1",
+            "glance": "maximal run of frames where gaze_target is a visible vessel other than the (constant) intention",
+            "false_switch": "the attended vessel equals the glanced one for >= 3 consecutive frames within the glance",
+            "switch_latency": "time from a deliberate switch of the intention to the first of >= 10 consecutive frames attending the new intention (before the next switch); missed if none",
+        },
+        "run": run,
+        "sources": sources,
+    });
+    let text = serde_json::to_string_pretty(&json).map_err(|e| EvalError::Report(e.to_string()))?;
+    write_file(&out.join("estimator.json"), &(text + "\n"))?;
+
+    let mut md = String::from("# Attention over time: glances and deliberate switches\n\n");
+    md += &models_md(run);
+    md += "\n";
+    md += &sim_md(run);
+    md += "\nPer frame, the attended vessel is the vessel whose ground-truth mask holds the \
+           largest share of the attention mass (none if the attention maximum < 0.1). A glance \
+           is a run of frames in which the operator looks at a visible vessel other than the \
+           intended one (intention constant); it is a false switch when the attended vessel is \
+           the glanced one for >= 3 consecutive frames within it. Switch latency: from a \
+           deliberate switch of intention to the first of >= 10 consecutive frames attending \
+           the new vessel (missed if that never happens before the next switch or the end). \
+           Raw gaze: the raw gaze heatmap of the frame, upsampled. Every frame of a recording \
+           is replayed (history window of the last 64 gaze heatmaps and fed-back masks).\n\n\
+           | attention | false switches / glances | rate | switches followed / switches | \
+           latency ms mean ± std (n) | median ms | frames on the intended vessel |\n\
+           |---|---|---|---|---|---|---|\n";
+    for s in &sources {
+        let pct =
+            |v: Option<f64>| v.map_or_else(|| "n/a".into(), |v| format!("{:.1} %", v * 100.0));
+        let _ = writeln!(
+            md,
+            "| {} | {} / {} | {} | {} / {} | {} | {} | {} |",
+            s.label,
+            s.stats.false_switches,
+            s.stats.glances,
+            pct(s.false_switch_rate),
+            s.stats.followed,
+            s.stats.switches,
+            Summary::cell(s.latency_ms, 0),
+            s.latency_median_ms
+                .map_or_else(|| "n/a".into(), |m| format!("{m:.0}")),
+            pct(s.on_intention_fraction),
+        );
+    }
+    let _ = writeln!(md, "\nCommand: `{}`", run.command);
+    write_file(&out.join("estimator.md"), &md)?;
+    Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_is_mean_and_population_std() {
+        let s = Summary::of(&[1.0, 0.0, 1.0, 0.0]).unwrap();
+        assert_eq!((s.mean, s.std, s.n), (0.5, 0.5, 4));
+        assert!(Summary::of(&[]).is_none());
+    }
+
+    /// The Dice the evaluation scores with (russ-vision's, at threshold 0.5 for f32).
+    #[test]
+    fn dice_perfect_disjoint_and_empty_empty_convention() {
+        use russ_vision::dice;
+        let a = [1u8, 1, 0, 0];
+        assert_eq!(dice(&a, &a).unwrap(), 1.0);
+        assert_eq!(dice(&a, &[0u8, 0, 1, 1]).unwrap(), 0.0);
+        // Two empty masks agree perfectly: 1 (never reached here: every target is non-empty).
+        assert_eq!(dice(&[0u8; 4], &[0u8; 4]).unwrap(), 1.0);
+        // An empty prediction of a non-empty target scores 0.
+        assert_eq!(dice(&[0u8; 4], &a).unwrap(), 0.0);
+        // Half overlap: 2 * 1 / (2 + 2).
+        assert_eq!(dice(&a, &[0u8, 1, 1, 0]).unwrap(), 0.5);
+    }
+
+    #[test]
+    fn median_of_even_and_odd_counts() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
+    }
+}
