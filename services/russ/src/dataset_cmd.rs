@@ -1,7 +1,10 @@
-//! `russ dataset sim`: the simulated dataset writer (format: shared/sim/DATASET.md).
+//! `russ dataset sim`: the simulated dataset writer with gaze recordings (format:
+//! shared/sim/DATASET.md).
 
 use clap::{Args, Subcommand};
-use russ_sim::dataset::write_sim_dataset;
+use russ_config::SystemConfig;
+use russ_gaze::recording::{RecordingParams, write_dataset_with_gaze};
+use russ_sim::dataset::{DatasetOptions, FrameTiming};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -22,20 +25,50 @@ pub struct DatasetArgs {
     pub out: PathBuf,
     #[arg(long)]
     pub seed: u64,
+    /// Frames spread evenly over each sweep (ignored with --fps).
     #[arg(long, default_value_t = 64)]
     pub frames_per_sweep: usize,
+    /// Frames at this fixed rate over each sweep, Hz (the estimator's histories are real time:
+    /// 64 frames = 2.13 s at 30 fps); overrides --frames-per-sweep.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Simulated gaze recordings per sweep, half starting on each vessel (0: none).
+    #[arg(long, default_value_t = russ_gaze::recording::DEFAULT_RECORDINGS_PER_SWEEP)]
+    pub gaze_recordings: usize,
+    /// Side of the raw gaze heatmaps, px (default: `sizes.history_size` of the config).
+    #[arg(long)]
+    pub gaze_heatmap_size: Option<usize>,
+    /// Config whose `[gaze.operator]`, `gaze.reference_kernel_px` and `sizes.history_size`
+    /// set the simulated operator and heatmaps (default: the built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// Runs `russ dataset sim` with a progress bar.
 pub fn run_dataset(cmd: DatasetCmd) -> Result<(), String> {
     let DatasetCmd::Sim(args) = cmd;
-    if args.volunteers == 0 || args.sweeps_per_volunteer == 0 || args.frames_per_sweep == 0 {
-        return Err(
-            "--volunteers, --sweeps-per-volunteer and --frames-per-sweep must be at least 1".into(),
-        );
-    }
-    let total = args.volunteers * args.sweeps_per_volunteer * args.frames_per_sweep;
-    let bar = indicatif::ProgressBar::new(total as u64);
+    let config = match &args.config {
+        Some(path) => SystemConfig::load(path).map_err(|e| e.to_string())?,
+        None => SystemConfig::default(),
+    };
+    let options = DatasetOptions {
+        volunteers: args.volunteers,
+        sweeps_per_volunteer: args.sweeps_per_volunteer,
+        seed: args.seed,
+        timing: match args.fps {
+            Some(rate_hz) => FrameTiming::Rate(rate_hz),
+            None => FrameTiming::PerSweep(args.frames_per_sweep),
+        },
+    };
+    let gaze = RecordingParams {
+        recordings_per_sweep: args.gaze_recordings,
+        heatmap_size_px: args
+            .gaze_heatmap_size
+            .unwrap_or(config.sizes.history_size as usize),
+        reference_kernel_px: config.gaze.reference_kernel_px,
+        operator: config.gaze.operator,
+    };
+    let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "{elapsed_precise} [{bar:40}] {pos}/{len} frames ({per_sec}, eta {eta})",
@@ -44,21 +77,19 @@ pub fn run_dataset(cmd: DatasetCmd) -> Result<(), String> {
         .progress_chars("=> "),
     );
     let start = Instant::now();
-    let index = write_sim_dataset(
-        &args.out,
-        args.volunteers,
-        args.sweeps_per_volunteer,
-        args.seed,
-        args.frames_per_sweep,
-        |p| bar.set_position(p.frames_done as u64),
-    )
+    let index = write_dataset_with_gaze(&args.out, &options, &gaze, |p| {
+        bar.set_length(p.frames_total as u64);
+        bar.set_position(p.frames_done as u64);
+    })
     .map_err(|e| e.to_string())?;
     bar.finish();
+    let frames: usize = index.dataset.sweeps.iter().map(|s| s.frames).sum();
     println!(
-        "{}: {} volunteers, {} sweeps, {total} frames in {:.1} s",
+        "{}: {} volunteers, {} sweeps, {frames} frames, {} gaze recordings in {:.1} s",
         args.out.display(),
-        index.volunteers.len(),
-        index.sweeps.len(),
+        index.dataset.volunteers.len(),
+        index.dataset.sweeps.len(),
+        index.gaze.as_ref().map_or(0, |g| g.recordings.len()),
         start.elapsed().as_secs_f64()
     );
     Ok(())

@@ -1,6 +1,7 @@
 //! The library behind the `russ` command: the supervisor and its status file.
 
 pub mod dataset_cmd;
+pub mod gaze_cmd;
 pub mod eval;
 pub mod experiment;
 pub mod scan;

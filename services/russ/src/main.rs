@@ -56,6 +56,9 @@ enum Cmd {
     /// Datasets (`russ dataset sim`).
     #[command(subcommand)]
     Dataset(russ::dataset_cmd::DatasetCmd),
+    /// Gaze tools (`russ gaze plot`, `russ gaze pseudo-heatmap`).
+    #[command(subcommand)]
+    Gaze(russ::gaze_cmd::GazeCmd),
     /// Closed-loop experiments on the simulated system (`russ experiment orientation`).
     #[command(subcommand)]
     Experiment(russ::experiment::ExperimentCmd),
@@ -86,6 +89,7 @@ fn run(cli: Cli) -> Result<(), String> {
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
         Cmd::Experiment(cmd) => russ::experiment::run(cmd).map_err(|e| e.to_string()),
         Cmd::Dataset(cmd) => russ::dataset_cmd::run_dataset(cmd),
+        Cmd::Gaze(cmd) => russ::gaze_cmd::run(cmd),
         Cmd::Eval(cmd) => russ::eval::run(cmd),
         Cmd::Check { config } => {
             let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
