@@ -541,8 +541,10 @@ fn run_once(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    system.stop();
+    // This node goes first: `russ up` removes the domain's shared-memory files when it stops,
+    // and ports still open on removed files only give warnings.
     drop((masks, states, truths, ipc));
+    system.stop();
     remove_domain_files(&ipc_domain);
     std::fs::write(
         run_dir.join("frames.csv"),
