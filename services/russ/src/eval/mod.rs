@@ -71,6 +71,7 @@ pub enum EvalCmd {
 /// Options shared by both evaluations.
 #[derive(Debug, Args)]
 pub struct CommonArgs {
+    /// Folder the report files are written to (created if missing).
     #[arg(long)]
     pub out: PathBuf,
     /// Config for `[models]` (runtime, heuristic, target rule) and `[history]`; default: the

@@ -1,0 +1,258 @@
+//! `russ eval seg` and `russ eval estimator` end to end, as processes, on a tiny generated
+//! dataset (one volunteer, one sweep, a few frames, two gaze recordings) and a tiny fake real
+//! split (five PNG frames, of which the fifth validates). Needs ONNX Runtime:
+//! `export RUSS_ORT_LIB=$(bash scripts/onnxruntime.sh)`.
+
+use russ_sim::image::{GrayImage, write_png_gray};
+use russ_tests::bin;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn manifest() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/manifest.toml")
+}
+
+fn russ(args: &[&str]) -> String {
+    let out = Command::new(bin("russ"))
+        .args(args)
+        .output()
+        .expect("russ runs");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "russ {args:?} failed: {}\n{stdout}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+/// A 64x64 grey frame with a dark disc (the "vessel") and its label PNG (2 inside the disc).
+fn write_real_frame(root: &Path, id: usize) {
+    let (side, cx, cy, r) = (64usize, 20.0 + id as f32 * 4.0, 30.0, 8.0);
+    let inside = |i: usize| {
+        let (x, y) = ((i % side) as f32 + 0.5, (i / side) as f32 + 0.5);
+        (x - cx).powi(2) + (y - cy).powi(2) <= r * r
+    };
+    let image = GrayImage {
+        width: side,
+        height: side,
+        pixels: (0..side * side)
+            .map(|i| {
+                if inside(i) {
+                    10
+                } else {
+                    120 + (i * 7 % 50) as u8
+                }
+            })
+            .collect(),
+    };
+    let labels = GrayImage {
+        pixels: (0..side * side)
+            .map(|i| if inside(i) { 2 } else { 1 })
+            .collect(),
+        ..image.clone()
+    };
+    let name = format!("{id:04}.png");
+    write_png_gray(&root.join("images").join(&name), &image).unwrap();
+    write_png_gray(&root.join("masks").join(&name), &labels).unwrap();
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn eval_seg_and_estimator_write_their_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("sim");
+    let real = dir.path().join("real");
+    let out = dir.path().join("out");
+    let data_s = data.to_str().unwrap();
+    let out_s = out.to_str().unwrap();
+    let manifest = manifest();
+    let manifest_s = manifest.to_str().unwrap();
+    russ(&[
+        "dataset",
+        "sim",
+        "--volunteers",
+        "1",
+        "--sweeps-per-volunteer",
+        "1",
+        "--frames-per-sweep",
+        "10",
+        "--gaze-recordings",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        data_s,
+    ]);
+    for sub in ["images", "masks"] {
+        std::fs::create_dir_all(real.join(sub)).unwrap();
+    }
+    for id in 0..5 {
+        write_real_frame(&real, id);
+    }
+
+    let md = russ(&[
+        "eval",
+        "seg",
+        "--data",
+        data_s,
+        "--real",
+        real.to_str().unwrap(),
+        "--manifest",
+        manifest_s,
+        "--frame-stride",
+        "2",
+        "--out",
+        out_s,
+    ]);
+    let dice = read_json(&out.join("dice.json"));
+    assert_eq!(dice["format"], "russ-eval-dice");
+    assert_eq!(
+        dice["run"]["sim"]["holdout_volunteers"],
+        serde_json::json!([0])
+    );
+    assert_eq!(
+        dice["run"]["real"]["frames"], 1,
+        "one of five frames validates"
+    );
+    assert_eq!(dice["run"]["real"]["instances"], 1);
+    let rows = dice["rows"].as_array().unwrap();
+    let ids: Vec<&str> = rows.iter().map(|r| r["row"].as_str().unwrap()).collect();
+    assert_eq!(
+        ids,
+        [
+            "unet_baseline",
+            "pseudo",
+            "raw_gaze",
+            "estimated_learned",
+            "estimated_heuristic",
+            "zero"
+        ]
+    );
+    let cell = |row: usize, column: &str| &rows[row]["cells"][column];
+    for (row, column) in [
+        (0, "sim_all"),
+        (1, "sim_all"),
+        (1, "real"),
+        (0, "real"),
+        (5, "sim_all"),
+        (5, "real"),
+    ] {
+        let c = cell(row, column);
+        let (mean, std, n) = (c["mean"].as_f64(), c["std"].as_f64(), c["n"].as_u64());
+        assert!(
+            mean.is_some_and(|m| (0.0..=1.0).contains(&m))
+                && std.is_some_and(|s| s >= 0.0)
+                && n > Some(0),
+            "row {} {column}: {c}",
+            ids[row]
+        );
+    }
+    // Every scored frame's intended vessel is a sample of each gaze row; none on the real split.
+    for (row, id) in ids.iter().enumerate().take(5).skip(2) {
+        assert!(cell(row, "sim_all")["n"].as_u64() > Some(0), "{id}");
+        assert!(cell(row, "real").is_null(), "{id}");
+    }
+    // Superficial + deep = all for the class rows; the zero row has no class cells.
+    for (row, id) in ids.iter().enumerate().take(5) {
+        let n = |c: &str| cell(row, c)["n"].as_u64().unwrap_or(0);
+        assert_eq!(n("sim_superficial") + n("sim_deep"), n("sim_all"), "{id}");
+    }
+    assert!(cell(5, "sim_deep").is_null());
+    assert_eq!(md, std::fs::read_to_string(out.join("dice.md")).unwrap());
+    for label in [
+        "U-Net baseline",
+        "pseudo heatmap",
+        "raw gaze heatmap",
+        "learned estimator",
+        "dwell-time heuristic",
+        "zero heatmap",
+        "n/a (no gaze on real images)",
+    ] {
+        assert!(md.contains(label), "dice.md lacks {label}:\n{md}");
+    }
+
+    russ(&[
+        "eval",
+        "estimator",
+        "--data",
+        data_s,
+        "--manifest",
+        manifest_s,
+        "--out",
+        out_s,
+    ]);
+    let est = read_json(&out.join("estimator.json"));
+    assert_eq!(est["format"], "russ-eval-estimator");
+    let sources = est["sources"].as_array().unwrap();
+    assert_eq!(sources.len(), 3);
+    for s in sources {
+        let frames = s["frames_with_intention"].as_u64().unwrap();
+        assert!(frames > 0, "{s}");
+        assert!(s["frames_on_intention"].as_u64().unwrap() <= frames, "{s}");
+        assert!(s["false_switches"].as_u64() <= s["glances"].as_u64(), "{s}");
+        assert!(s["followed"].as_u64() <= s["switches"].as_u64(), "{s}");
+    }
+    let md = std::fs::read_to_string(out.join("estimator.md")).unwrap();
+    assert!(
+        md.contains("false switches / glances") && md.contains("learned estimator"),
+        "{md}"
+    );
+}
+
+#[test]
+fn eval_refuses_missing_inputs_and_a_version_1_dataset_for_the_estimator() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let manifest = manifest();
+    let run = |args: &[&str]| {
+        Command::new(bin("russ"))
+            .args(args)
+            .args([
+                "--manifest",
+                manifest.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap()
+    };
+    let no_input = run(&["eval", "seg"]);
+    assert!(!no_input.status.success());
+    assert!(String::from_utf8_lossy(&no_input.stderr).contains("--data"));
+    let data = dir.path().join("v1");
+    russ(&[
+        "dataset",
+        "sim",
+        "--volunteers",
+        "1",
+        "--sweeps-per-volunteer",
+        "1",
+        "--frames-per-sweep",
+        "2",
+        "--gaze-recordings",
+        "0",
+        "--seed",
+        "1",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    let no_gaze = run(&["eval", "estimator", "--data", data.to_str().unwrap()]);
+    assert!(!no_gaze.status.success());
+    let err = String::from_utf8_lossy(&no_gaze.stderr);
+    assert!(err.contains("no gaze recordings"), "{err}");
+    let bad_volunteer = run(&[
+        "eval",
+        "seg",
+        "--data",
+        data.to_str().unwrap(),
+        "--holdout-volunteers",
+        "3",
+    ]);
+    let err = String::from_utf8_lossy(&bad_volunteer.stderr);
+    assert!(err.contains("volunteer 3 is not in the dataset"), "{err}");
+}
