@@ -101,9 +101,9 @@ def read_index(root: Path) -> dict:
     if not index_path.exists():
         raise FileNotFoundError(f"{index_path} not found: not a `russ dataset sim` folder")
     index = json.loads(index_path.read_text())
-    if index.get("format") != "russ-sim-dataset" or index.get("format_version") != 1:
+    if index.get("format") != "russ-sim-dataset" or index.get("format_version") not in (1, 2):
         raise ValueError(f"{index_path}: format {index.get('format')!r} v{index.get('format_version')}, "
-                         "expected 'russ-sim-dataset' v1")
+                         "expected 'russ-sim-dataset' v1 or v2")
     return index
 
 
