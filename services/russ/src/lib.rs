@@ -1,9 +1,9 @@
 //! The library behind the `russ` command: the supervisor and its status file.
 
 pub mod dataset_cmd;
-pub mod gaze_cmd;
 pub mod eval;
 pub mod experiment;
+pub mod gaze_cmd;
 pub mod scan;
 pub mod sim_cmd;
 pub mod status;

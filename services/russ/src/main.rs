@@ -87,9 +87,9 @@ fn run(cli: Cli) -> Result<(), String> {
             load(args.config.clone()).and_then(|(_, _, d)| russ::scan::run(&args, &d))
         }
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
-        Cmd::Experiment(cmd) => russ::experiment::run(cmd).map_err(|e| e.to_string()),
         Cmd::Dataset(cmd) => russ::dataset_cmd::run_dataset(cmd),
         Cmd::Gaze(cmd) => russ::gaze_cmd::run(cmd),
+        Cmd::Experiment(cmd) => russ::experiment::run(cmd).map_err(|e| e.to_string()),
         Cmd::Eval(cmd) => russ::eval::run(cmd),
         Cmd::Check { config } => {
             let cfg = SystemConfig::load(&config).map_err(|e| e.to_string())?;
