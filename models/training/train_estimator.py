@@ -1,20 +1,25 @@
 """Trains the lite intention estimator on the simulated gaze recordings of a `russ dataset sim
---gaze-recordings R` folder, through the frozen lite segmenter (paper sec. III-B, IV-A), then
-exports it to ONNX with its fixture and manifest entry.
+--gaze-recordings R` folder in two stages (paper sec. III-B, IV-A), then exports it to ONNX with
+its fixture and manifest entry.
 
-    .venv/bin/python train_estimator.py --sim /work/data/sim-train
+    .venv/bin/python train_estimator.py --sim /work/data/sim-gaze --direct-minutes 12 --max-minutes 18
 
-The segmenter (runs/segmenter-lite.pt, from train_segmenter.py) is frozen: the estimator's
-attention (64x64, bilinearly upsampled to 128) is the segmenter's heatmap input, and the loss is
-Dice + BCE of the segmenter's mask of frame t against the vessel the operator intends at t.
+Stage 1, direct supervision (`--direct-minutes`, no segmenter in the loop, ~10x cheaper a step):
+the target is the pseudo attention heatmap (russ_models.heatmap, at 64x64) of the vessel the
+operator intends at frame t, the loss BCE + soft Dice against it. Stage 2 (until `--max-minutes`)
+fine-tunes through the frozen segmenter (runs/segmenter-lite.pt, from train_segmenter.py): the
+estimator's attention (64x64, bilinearly upsampled to 128) is the segmenter's heatmap input, and
+the loss is Dice + BCE of the segmenter's mask of frame t against the intended vessel.
 Mask histories are drawn per window from the paper's mix: perfect (the intended vessel's labels),
-imperfect (the frozen segmenter's masks from the unprocessed gaze heatmaps) and blank (zeros).
+imperfect and blank (zeros). The imperfect ones are label-made (the mask of the vessel the gaze
+was on, wrong during glances; the intended vessel's mask shifted/dilated/eroded) and, for
+`--imperfect-per-sweep` recordings, the frozen segmenter's masks from the raw gaze heatmaps.
 
 Held out, never trained on: the last quarter of the simulated volunteers (of 8: 6 and 7). The
 validation runs the loop as the live system does: each held-out recording frame by frame, the
 mask history fed back from the segmenter's own masks; its Dice (the last epoch's, no model
 selection) is compared with the segmenter given the raw gaze heatmap and given the pseudo heatmap
-of the intended vessel, on the same frames. One torch thread.
+of the intended vessel, on the same frames. `--threads` torch threads.
 """
 
 import argparse
@@ -28,7 +33,8 @@ import torch.nn.functional as F
 from russ_models import data, estimator, recordings, segmenter
 from russ_models.export import Entry, Tensor, export
 from russ_models.heatmap import pseudo_heatmap
-from russ_models.recordings import BLANK, HISTORY_FRAMES, HISTORY_SIZE, IMPERFECT, PERFECT
+from russ_models.recordings import (BLANK, GLANCED, HISTORY_FRAMES, HISTORY_SIZE, IMPERFECT, PERFECT,
+                                   PERTURBED)
 from train_segmenter import RUNS, dice_loss, dice_score
 
 
@@ -43,25 +49,31 @@ def training_windows(recs: list[recordings.Recording], stride: int) -> list[tupl
 
 
 def batch(recs, pairs, rng: np.random.Generator):
-    """Stacked tensors of the windows `pairs`, each with a mask history kind drawn from the mix
-    and a random horizontal flip (of every input and the target alike)."""
-    gaze, masks, images, targets = [], [], [], []
+    """Stacked tensors (gaze history, mask history, image, target mask at 128, pseudo attention
+    target at 64) of the windows `pairs`, each with a mask history kind drawn from the mix (blank
+    1/4, perfect 1/4, imperfect 1/2 split over the imperfect kinds the recording has) and a random
+    horizontal flip (of every input and target alike)."""
+    gaze, masks, images, targets, attentions = [], [], [], [], []
     for i, t in pairs:
         rec = recs[i]
-        kinds = [PERFECT, BLANK] + ([IMPERFECT] if rec.imperfect is not None else [])
-        g, m = recordings.window(rec, t, kinds[rng.integers(len(kinds))])
+        imperfect = [GLANCED, PERTURBED] + ([IMPERFECT] if rec.imperfect is not None else [])
+        kind = [PERFECT, BLANK, imperfect[rng.integers(len(imperfect))], imperfect[rng.integers(len(imperfect))]]
+        g, m = recordings.window(rec, t, kind[rng.integers(4)], rng)
         image, target = rec.sweep.images[t], rec.target(t)
+        attention = pseudo_heatmap(target, HISTORY_SIZE, rng)
         if rng.random() < 0.5:
-            g, m, image, target = g[..., ::-1], m[..., ::-1], image[:, ::-1], target[:, ::-1]
+            g, m, image, target, attention = (g[..., ::-1], m[..., ::-1], image[:, ::-1], target[:, ::-1],
+                                              attention[:, ::-1])
         gaze.append(g)
         masks.append(m)
         images.append(image)
         targets.append(target)
+        attentions.append(attention)
 
     def stack(arrays):
         return torch.from_numpy(np.ascontiguousarray(np.stack(arrays)[:, None], dtype=np.float32))
 
-    return stack(gaze), stack(masks), stack(images), stack(targets)
+    return stack(gaze), stack(masks), stack(images), stack(targets), stack(attentions)
 
 
 def closed_loop(est, seg, rec: recordings.Recording, rng: np.random.Generator, every: int) -> dict[str, list[float]]:
@@ -118,14 +130,19 @@ def main() -> None:
     parser.add_argument("--stride", type=int, default=3, help="training windows every n frames")
     parser.add_argument("--val-recordings-per-sweep", type=int, default=1)
     parser.add_argument("--val-every", type=int, default=4, help="score every n-th frame of the closed loop")
-    parser.add_argument("--epochs", type=int, default=3)
-    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--direct-minutes", type=float, default=12.0,
+                        help="stage 1 (direct supervision by pseudo attention) until this many minutes")
+    parser.add_argument("--direct-batch", type=int, default=16)
+    parser.add_argument("--epochs", type=int, default=3, help="most epochs of stage 2")
+    parser.add_argument("--batch", type=int, default=8, help="stage 2 batch")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-minutes", type=float, default=30.0, help="stop training after this many minutes")
+    parser.add_argument("--max-minutes", type=float, default=18.0,
+                        help="stop training (stage 2) after this many minutes from the start")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads")
     args = parser.parse_args()
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     started = time.monotonic()
@@ -150,13 +167,33 @@ def main() -> None:
 
     est = estimator.lite()
     optimiser = torch.optim.Adam(est.parameters(), lr=args.lr)
+    direct_steps, direct_losses = 0, []
+    while (time.monotonic() - started) / 60 < args.direct_minutes:
+        chosen = rng.choice(len(pairs), size=args.direct_batch, replace=False)
+        gaze, masks, _, _, attention = batch(train_recs, [pairs[i] for i in chosen], rng)
+        pred = est(gaze, masks)
+        loss = F.binary_cross_entropy(pred, attention) + dice_loss(pred, attention)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        direct_losses.append(loss.item())
+        direct_steps += 1
+        if direct_steps % 100 == 0:
+            print(f"  stage 1 step {direct_steps}  loss {np.mean(direct_losses[-100:]):.4f}  "
+                  f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
+    direct_minutes = (time.monotonic() - started) / 60
+    print(f"stage 1: {direct_steps} steps of batch {args.direct_batch}, {direct_minutes:.1f} min", flush=True)
+    direct_scores = validate(est, seg, val_recs, args.val_every)
+    print(f"held-out closed loop after stage 1: {describe(direct_scores)}  "
+          f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
+    torch.save(est.state_dict(), RUNS / "estimator-lite-stage1.pt")
     epochs_done, steps = 0, 0
-    stopped = False
-    for epoch in range(args.epochs):
+    stopped = (time.monotonic() - started) / 60 > args.max_minutes
+    for epoch in range(0 if stopped else args.epochs):
         losses = []
         order = rng.permutation(len(pairs))
         for start in range(0, len(order), args.batch):
-            gaze, masks, image, target = batch(train_recs, [pairs[i] for i in order[start : start + args.batch]], rng)
+            gaze, masks, image, target, _ = batch(train_recs, [pairs[i] for i in order[start : start + args.batch]], rng)
             pred = seg(image, recordings.upsample(est(gaze, masks)))
             loss = dice_loss(pred, target) + F.binary_cross_entropy(pred, target)
             optimiser.zero_grad()
@@ -178,13 +215,18 @@ def main() -> None:
             break
     train_minutes = (time.monotonic() - started) / 60
 
-    scores = validate(est, seg, val_recs, args.val_every)
+    # Without stage 2 steps the model is the one validated after stage 1.
+    scores = validate(est, seg, val_recs, args.val_every) if steps else direct_scores
     print(f"held-out closed loop: {describe(scores)}", flush=True)
-    notes = (f"{epochs_done} epochs{' (last partial)' if stopped else ''}, {steps} steps of batch {args.batch}, "
-             f"Adam lr {args.lr}, Dice+BCE through the frozen segmenter-lite, seed {args.seed}, "
-             f"{train_minutes:.1f} min on 1 CPU thread (with loading); {len(train_recs)} recordings of volunteers "
-             f"0-{held[0] - 1}, windows every {args.stride} frames ({len(pairs)}), mask histories perfect/imperfect/"
-             f"blank (imperfect precomputed for {args.imperfect_per_sweep} recording(s) per sweep); "
+    notes = (f"gaze residual; stage 1: {direct_steps} steps of batch {args.direct_batch}, BCE+soft Dice against "
+             f"the pseudo attention of the intended vessel (held-out closed loop after it: "
+             f"{describe(direct_scores)}); stage 2: {epochs_done} epochs{' (last partial)' if stopped else ''}, "
+             f"{steps} steps of batch {args.batch}, Dice+BCE through the frozen segmenter-lite; Adam lr {args.lr}, "
+             f"seed {args.seed}, {train_minutes:.1f} min on {args.threads} CPU threads (with loading); "
+             f"{len(train_recs)} recordings of volunteers 0-{held[0] - 1}, windows every {args.stride} frames "
+             f"({len(pairs)}), mask histories perfect/imperfect/blank (imperfect: gaze-target vessel masks, "
+             f"shifted/dilated/eroded intended masks, segmenter masks for {args.imperfect_per_sweep} "
+             f"recording(s) per sweep); "
              f"validation_dice: held-out volunteers {held}, {len(val_recs)} recordings run closed loop "
              f"(fed-back masks), 1 in {args.val_every} frames with the intended vessel in view; "
              f"on the same frames the segmenter with: {describe(scores)}")

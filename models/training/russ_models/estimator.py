@@ -5,10 +5,21 @@ Two 3D-conv encoders, one over the gaze-heatmap history and one over the mask hi
 scale the 3D features are folded to 2D: a 1x1x1 conv squeezes the channels, then time is stacked
 into channels (a static reshape) and a 1x1 2D conv mixes them. A 2D decoder climbs from the
 deepest scale with skips from both encoders; a 1x1 conv and a sigmoid give the attention heatmap.
+
+Gaze residual: the mean of the newest `GAZE_SKIP_FRAMES` raw gaze heatmaps, times a learned scale,
+is added to the head's pre-sigmoid logits (with the head starting at zero weights and bias
+-GAZE_SKIP_SCALE / 2), so an untrained estimator already outputs sigmoid(8 g - 4) of the newest
+gaze, about the raw gaze heatmap, and training learns the corrections (ignore glances, follow the
+fixated vessel, use the masks) instead of re-learning to copy gaze through the encoders.
 """
 
 import torch
 from torch import nn
+
+# Newest gaze heatmaps averaged into the residual (133 ms at 30 fps, about half a fixation).
+GAZE_SKIP_FRAMES = 4
+# Initial logit scale of the residual: sigmoid(8 g - 4) maps g in [0, 1] to [0.018, 0.982].
+GAZE_SKIP_SCALE = 8.0
 
 
 class Conv3dBlock(nn.Module):
@@ -98,6 +109,9 @@ class IntentionEstimator(nn.Module):
             self.decoders.append(Conv2dBlock(below + 2 * w, w))
             below = w
         self.head = nn.Conv2d(widths[0], 1, 1)
+        nn.init.zeros_(self.head.weight)
+        nn.init.constant_(self.head.bias, -GAZE_SKIP_SCALE / 2)
+        self.gaze_skip_scale = nn.Parameter(torch.tensor(GAZE_SKIP_SCALE))
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
         gaze_features = self.gaze_encoder(self.time_pool(gaze_history))
@@ -108,7 +122,8 @@ class IntentionEstimator(nn.Module):
         for i, decoder in enumerate(self.decoders):
             level = len(gaze) - 2 - i
             x = decoder(torch.cat([self.up(x), gaze[level], mask[level]], dim=1))
-        return torch.sigmoid(self.head(x))
+        newest_gaze = gaze_history[:, :, -GAZE_SKIP_FRAMES:].mean(dim=2)
+        return torch.sigmoid(self.head(x) + self.gaze_skip_scale * newest_gaze)
 
 
 def lite() -> IntentionEstimator:

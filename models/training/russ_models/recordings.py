@@ -18,12 +18,20 @@ import torch.nn.functional as F
 
 from . import data
 
-GAZE_KEYS = ("gaze_heatmaps", "gaze_intention")
+GAZE_KEYS = ("gaze_heatmaps", "gaze_intention", "gaze_target")
 HISTORY_FRAMES = 64
 SEGMENTER_SIZE = 128
 HISTORY_SIZE = 64
 # The three kinds of mask history of the paper's training mix (sec. IV-A).
 PERFECT, IMPERFECT, BLANK = "perfect", "imperfect", "blank"
+# Imperfect histories made from labels, no segmenter needed: GLANCED is the mask of the vessel the
+# gaze was on at each past frame (`gaze_target`: wrong during glances), PERTURBED the intended
+# vessel's mask shifted, dilated or eroded by a few pixels (one draw per window), as a segmenter's
+# slightly-off masks are.
+GLANCED, PERTURBED = "glanced", "perturbed"
+# Largest shift (px at 64x64) and dilation/erosion radius (px at 128x128) of PERTURBED.
+PERTURB_SHIFT_PX = 4
+PERTURB_MORPH_PX = 3
 
 
 @dataclass
@@ -43,6 +51,7 @@ class Recording:
     index: int
     gaze: np.ndarray  # [N, 64, 64] uint8, value * 255
     intention: np.ndarray  # [N] uint8 vessel id (0 none)
+    gaze_target: np.ndarray  # [N] uint8 vessel id the gaze was on (0 none)
     # Frozen segmenter's mask of each frame given that frame's raw gaze heatmap, [N, 64, 64]
     # float32 (2x2 mean of the 0/1 mask at 128); None until `precompute_imperfect`.
     imperfect: np.ndarray | None = None
@@ -51,12 +60,13 @@ class Recording:
     def frames(self) -> int:
         return len(self.intention)
 
-    def channel(self, t: np.ndarray | int) -> np.ndarray:
-        """Index into `sweep.masks`' vessel axis of the vessel intended at frame(s) t (0 = none)."""
+    def channel(self, t: np.ndarray | int, ids: np.ndarray | None = None) -> np.ndarray:
+        """Index into `sweep.masks`' vessel axis of the vessel intended at frame(s) t (0 = none),
+        or of the vessel `ids` names per frame (e.g. `gaze_target`)."""
         lookup = np.zeros(256, dtype=np.int64)
         for i, vessel_id in enumerate(self.sweep.vessel_ids):
             lookup[vessel_id] = i + 1
-        return lookup[self.intention[t]]
+        return lookup[(self.intention if ids is None else ids)[t]]
 
     def target(self, t: int) -> np.ndarray:
         """GT mask at 128 of the vessel intended at frame t, float32 0/1."""
@@ -85,10 +95,14 @@ def load_recordings(root: Path, volunteers: set[int], max_per_sweep: int | None 
         masks = np.load(root / record["masks_file"])
         heatmaps = np.load(root / extra["gaze_heatmaps"], mmap_mode="r")
         intention = np.load(root / extra["gaze_intention"])
+        gaze_target = np.load(root / extra["gaze_target"])
         n = len(frames)
-        if heatmaps.shape[1:] != (n, HISTORY_SIZE, HISTORY_SIZE) or intention.shape != (heatmaps.shape[0], n):
+        per_frame = (heatmaps.shape[0], n)
+        if heatmaps.shape[1:] != (n, HISTORY_SIZE, HISTORY_SIZE) or intention.shape != per_frame \
+                or gaze_target.shape != per_frame:
             raise ValueError(f"{root}: sweep v{record['volunteer']} s{record['sweep']}: gaze_heatmaps "
-                             f"{heatmaps.shape} / gaze_intention {intention.shape} do not match {n} frames")
+                             f"{heatmaps.shape} / gaze_intention {intention.shape} / gaze_target "
+                             f"{gaze_target.shape} do not match {n} frames")
         small = data.resize_masks(masks, SEGMENTER_SIZE).astype(np.uint8)
         none = np.zeros((n, 1, SEGMENTER_SIZE, SEGMENTER_SIZE), dtype=np.uint8)
         sweep = Sweep(
@@ -100,7 +114,7 @@ def load_recordings(root: Path, volunteers: set[int], max_per_sweep: int | None 
         )
         count = heatmaps.shape[0] if max_per_sweep is None else min(max_per_sweep, heatmaps.shape[0])
         for r in range(count):
-            recordings.append(Recording(sweep, r, np.ascontiguousarray(heatmaps[r]), intention[r]))
+            recordings.append(Recording(sweep, r, np.ascontiguousarray(heatmaps[r]), intention[r], gaze_target[r]))
     if not recordings:
         raise ValueError(f"{root}: no gaze recordings of volunteers {sorted(volunteers)}")
     return recordings
@@ -124,8 +138,27 @@ def precompute_imperfect(recording: Recording, segmenter: torch.nn.Module, batch
     recording.imperfect = out
 
 
-def window(recording: Recording, t: int, kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """(gaze history, mask history) [64, 64, 64] float32 of the window ending at frame t."""
+def perturbed(masks: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """[T, 128, 128] 0/1 -> [T, 64, 64] halved, all frames dilated or eroded (max/min over a
+    square of random radius, or neither) and then shifted by one random offset."""
+    m = torch.from_numpy(masks.astype(np.float32))[:, None]
+    radius = int(rng.integers(0, PERTURB_MORPH_PX + 1))
+    if radius:
+        grown = F.max_pool2d(m if rng.random() < 0.5 else 1 - m, 2 * radius + 1, stride=1, padding=radius)
+        m = grown if rng.random() < 0.5 else 1 - grown
+    out = halve(m[:, 0].numpy())
+    dy, dx = rng.integers(-PERTURB_SHIFT_PX, PERTURB_SHIFT_PX + 1, size=2)
+    shifted = np.zeros_like(out)
+    h = HISTORY_SIZE
+    shifted[:, max(dy, 0) : h + min(dy, 0), max(dx, 0) : h + min(dx, 0)] = \
+        out[:, max(-dy, 0) : h + min(-dy, 0), max(-dx, 0) : h + min(-dx, 0)]
+    return shifted
+
+
+def window(recording: Recording, t: int, kind: str, rng: np.random.Generator | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """(gaze history, mask history) [64, 64, 64] float32 of the window ending at frame t (`rng`
+    draws the PERTURBED distortion)."""
     taus = np.arange(t - HISTORY_FRAMES + 1, t + 1)
     gaze = np.zeros((HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE), dtype=np.float32)
     seen = taus >= 0
@@ -140,6 +173,14 @@ def window(recording: Recording, t: int, kind: str) -> tuple[np.ndarray, np.ndar
         if recording.imperfect is None:
             raise ValueError(f"recording {recording.sweep.key} r{recording.index} has no imperfect masks")
         masks[have] = recording.imperfect[previous[have]]
+    elif kind == GLANCED:
+        p = previous[have]
+        masks[have] = halve(recording.sweep.masks[p, recording.channel(p, recording.gaze_target)])
+    elif kind == PERTURBED:
+        if rng is None:
+            raise ValueError("perturbed mask histories need an rng")
+        p = previous[have]
+        masks[have] = perturbed(recording.sweep.masks[p, recording.channel(p)], rng)
     elif kind != BLANK:
         raise ValueError(f"unknown mask history kind {kind!r}")
     return gaze, masks
