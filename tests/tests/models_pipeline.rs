@@ -158,8 +158,8 @@ fn model_estimator_turns_windows_into_attention_maps() {
     let cfg = config(dir.path(), &manifest, "estimator = \"model\"");
     let domain = unique_domain("est");
     let svc = service("russ-estimator", &cfg, &domain);
-    svc.expect_line(WAIT, "the untrained model named at start-up", |l| {
-        l.contains("estimator-lite") && l.contains("UNTRAINED")
+    svc.expect_line(WAIT, "the trained model named at start-up", |l| {
+        l.contains("estimator: running model `estimator-lite` (trained) on [2, 64, 64, 64] windows")
     });
     let feeder = peer(&["windows"], &domain);
     expect_attention(&feeder, 0.0);
