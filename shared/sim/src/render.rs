@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::contact::contact_profile;
 use crate::error::{SimError, check};
-use crate::noise::{hash3, speckle_lattice};
+use crate::noise::{hash3, speckle_line};
 use crate::phantom::{LineTexture, Phantom, Tissue, VESSEL_COUNT};
 use crate::probe::ProbeParams;
 
@@ -348,8 +348,12 @@ pub struct RenderScratch {
     crossings: [Crossing; VESSEL_COUNT],
     /// Lumen pixel sums per crossing: count, sum of columns, sum of rows.
     sums: [(usize, f64, f64); VESSEL_COUNT],
+    /// Echo amplitude of every pixel of the scan line being filled (0 where negligible).
+    line_amplitude: Vec<f32>,
     /// Whether the CPU has AVX2 (the per-pixel stages then run their AVX2 build).
     avx2: bool,
+    /// Whether the CPU has AVX-512 F, DQ and VL (the scatterer lattice then runs 8 pixels at once).
+    avx512: bool,
 }
 
 #[inline]
@@ -399,6 +403,16 @@ fn smoothing_kernel(sigma_px: f64) -> Vec<f32> {
 fn cpu_has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     return std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+fn cpu_has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return cpu_has_avx2()
+        && std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("avx512dq")
+        && std::is_x86_feature_detected!("avx512vl");
     #[cfg(not(target_arch = "x86_64"))]
     false
 }
@@ -461,7 +475,9 @@ impl RenderScratch {
             transmission,
             crossings: [Crossing::default(); VESSEL_COUNT],
             sums: [(0, 0.0, 0.0); VESSEL_COUNT],
+            line_amplitude: vec![0.0; probe.height_px],
             avx2: cpu_has_avx2(),
+            avx512: cpu_has_avx512(),
         })
     }
 
@@ -702,6 +718,8 @@ fn fill_field(
     let crossings = &scratch.crossings[..crossing_count];
     let [re_a, im_a, re_b, im_b] = &mut scratch.field;
     let negligible = &scratch.negligible_amplitude;
+    let line_amplitude = &mut scratch.line_amplitude;
+    let avx512 = scratch.avx512;
 
     for col in 0..w {
         let line = col * h..(col + 1) * h;
@@ -798,29 +816,13 @@ fn fill_field(
                 let index = tissue_index(tissue);
                 let echo = scratch.echo[index] * wall_gain * texture.factor(tissue, depth);
                 let amplitude = echo * transmission * scratch.tgc[row];
-                if amplitude < negligible[row] {
-                    // Far below the receiver noise (acoustic shadow, air): the scatterers
-                    // change no grey level, so the lattice is not evaluated.
-                    re_a[row] = 0.0;
-                    im_a[row] = 0.0;
-                    re_b[row] = 0.0;
-                    im_b[row] = 0.0;
-                    transmission *= scratch.transmission[index];
-                    continue;
-                }
-                let r = row as f64;
-                let looks = speckle_lattice(
-                    seed,
-                    [
-                        lattice_first[0] + lattice_step[0] * r,
-                        lattice_first[1] + lattice_step[1] * r,
-                        lattice_first[2] + lattice_step[2] * r,
-                    ],
-                );
-                re_a[row] = looks[0] * amplitude;
-                im_a[row] = looks[1] * amplitude;
-                re_b[row] = looks[2] * amplitude;
-                im_b[row] = looks[3] * amplitude;
+                // Far below the receiver noise (acoustic shadow, air) the scatterers change no
+                // grey level: 0 marks the pixel, and the lattice is not evaluated there.
+                line_amplitude[row] = if amplitude < negligible[row] {
+                    0.0
+                } else {
+                    amplitude
+                };
                 transmission *= scratch.transmission[index];
             }
             if knots.1 == h - 1 {
@@ -832,6 +834,14 @@ fn fill_field(
             knot_depth = (knot_depth.1, depth_at(knots.1));
             reference = point_at(start);
         }
+        speckle_line(
+            seed,
+            lattice_first,
+            lattice_step,
+            line_amplitude,
+            [re_a, im_a, re_b, im_b],
+            avx512,
+        );
     }
 }
 
@@ -945,6 +955,8 @@ mod tests {
     use crate::phantom::PhantomParams;
     use crate::sweep::{Sweep, SweepParams};
 
+    /// Every build this CPU can run (AVX-512 lattice with AVX2, AVX2 alone, baseline) renders
+    /// the same bits; on a CPU without AVX-512 or AVX2 those builds are the baseline itself.
     #[test]
     fn vector_builds_render_the_same_bits() {
         let phantom = Phantom::new(&PhantomParams::default()).unwrap();
@@ -952,14 +964,22 @@ mod tests {
         let probe = ProbeParams::default();
         let mut scratch = RenderScratch::new(&probe, &RenderParams::default()).unwrap();
         let mut truth = FrameTruth::new(&probe);
-        let pose = sweep.pose_at(&phantom, 2.0);
-        let mut frames = [vec![0u8; probe.width_px * probe.height_px], Vec::new()];
-        frames[1] = frames[0].clone();
-        for (frame, avx2) in frames.iter_mut().zip([cpu_has_avx2(), false]) {
-            scratch.avx2 = avx2;
-            render(&phantom, &pose, frame, &mut truth, &mut scratch).unwrap();
+        let builds = [
+            (cpu_has_avx2(), cpu_has_avx512()),
+            (cpu_has_avx2(), false),
+            (false, false),
+        ];
+        for t in [0.5, 2.0, 3.7] {
+            let pose = sweep.pose_at(&phantom, t);
+            let frames = builds.map(|(avx2, avx512)| {
+                scratch.avx2 = avx2;
+                scratch.avx512 = avx512;
+                let mut frame = vec![0u8; probe.width_px * probe.height_px];
+                render(&phantom, &pose, &mut frame, &mut truth, &mut scratch).unwrap();
+                frame
+            });
+            assert!(frames[0].iter().any(|&v| v > 0));
+            assert!(frames[1..].iter().all(|f| *f == frames[0]), "t = {t} s");
         }
-        assert!(frames[0].iter().any(|&v| v > 0));
-        assert_eq!(frames[0], frames[1]);
     }
 }
