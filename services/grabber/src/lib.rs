@@ -4,7 +4,7 @@
 //! - [`sim`]: B-mode frames of the simulated phantom, rendered straight into the loaned
 //!   shared-memory sample, with the ground truth on `channels::SimTruth` (same `seq`);
 //! - [`replay`]: a folder of PNG frames;
-//! - [`v4l2`]: a UVC capture device, converted by [`convert`].
+//! - [`v4l2`]: a UVC capture device (`YUYV`, `GREY` or MJPEG), converted by [`convert`].
 //!
 //! Every frame carries its trace (`seq`, capture time, `Stage::Grabber` stamps), the pixel
 //! spacing, and the probe pose from the newest fresh `RobotState` (robot base frame).
@@ -14,7 +14,7 @@ pub mod replay;
 pub mod sim;
 pub mod v4l2;
 
-use russ_config::GrabberSource;
+use russ_config::{GrabberSource, V4l2Format};
 use russ_core::clock::{Stage, Trace};
 use russ_core::latency::LatencyRecorder;
 use russ_core::messages::{FrameSource, Pose, ProbeTruth, RobotState, UsFrameHeader};
@@ -199,7 +199,9 @@ pub fn run(rt: &mut Runtime) -> Result<(), GrabberError> {
             let mut capture = v4l2::V4l2Capture::open(&cfg.v4l2)?;
             let (w, h) = capture.size();
             convert::resolve_roi(&cfg.v4l2.roi, w, h)?;
-            run_v4l2(rt, &mut out, &mut capture, &cfg.v4l2);
+            let mut mjpeg =
+                (cfg.v4l2.format == V4l2Format::Mjpeg).then(|| convert::MjpegDecoder::new(w, h));
+            run_v4l2(rt, &mut out, &mut capture, mjpeg.as_mut(), &cfg.v4l2);
         }
     }
     if out.errors.count() > 0 {
@@ -282,10 +284,12 @@ fn run_replay(rt: &mut Runtime, out: &mut Output, replay: &replay::Replay, spaci
     }
 }
 
+/// Captures until shutdown; `mjpeg` decodes the frames of an MJPEG capture.
 fn run_v4l2(
     rt: &mut Runtime,
     out: &mut Output,
     capture: &mut v4l2::V4l2Capture,
+    mut mjpeg: Option<&mut convert::MjpegDecoder>,
     params: &russ_config::V4l2Section,
 ) {
     let (width, height) = (out.width as usize, out.height as usize);
@@ -293,18 +297,22 @@ fn run_v4l2(
         rt.tick(Some(&out.latency));
         let received = capture.next(POLL, |frame| {
             let now = monotonic_ns();
-            // Checked before loaning, so a bad buffer is skipped rather than sent as 0x0.
-            if let Err(e) = convert::check_frame(&frame.raw, &params.roi) {
-                out.errors.report(e);
-                return;
-            }
+            // Decoded and checked before loaning, so a bad buffer is skipped rather than sent
+            // as 0x0.
+            let raw = match convert::decode_frame(frame.raw, &params.roi, mjpeg.as_deref_mut()) {
+                Ok(raw) => raw,
+                Err(e) => {
+                    out.errors.report(e);
+                    return;
+                }
+            };
             out.publish(
                 FrameSource::V4l2,
                 frame.monotonic_ns.unwrap_or(now),
                 now,
                 params.pixel_spacing_mm,
                 |pixels| {
-                    convert::convert_frame(&frame.raw, &params.roi, pixels, width, height)
+                    convert::convert_frame(&raw, &params.roi, pixels, width, height)
                         .map_err(|e| e.to_string())
                 },
             );

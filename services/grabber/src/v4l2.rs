@@ -2,12 +2,17 @@
 //!
 //! Plain `ioctl`s through `libc`, no system library: open the device, check it can capture
 //! and stream, set the pixel format, map the driver's buffers and dequeue/requeue them. The
-//! conversion to the configured frame ([`crate::convert`]) runs on the mapped buffer, so a
-//! frame is never copied before it lands in the loaned sample.
+//! conversion to the configured frame ([`crate::convert`]) runs on the mapped buffer, so an
+//! uncompressed frame is never copied before it lands in the loaned sample.
+//!
+//! Formats: `YUYV` and `GREY` (uncompressed, rows of `bytesperline` bytes) and `MJPG`
+//! (Motion-JPEG: each buffer holds one JPEG of `bytesused` bytes, decoded to grey before the
+//! conversion). MJPEG is what HDMI-to-USB grabbers (MS2109 and alike) send at 720p/1080p and
+//! 30 fps; their YUYV modes manage only a few fps at those sizes.
 //!
 //! Struct layouts are those of `<linux/videodev2.h>` on 64-bit Linux (checked at compile time).
 
-use crate::convert::RawFrame;
+use crate::convert::{RawFrame, bytes_per_pixel};
 use russ_config::{V4l2Format, V4l2Section};
 use std::ffi::CString;
 use std::os::unix::ffi::OsStrExt;
@@ -246,6 +251,7 @@ impl V4l2Capture {
         let wanted = match params.format {
             V4l2Format::Yuyv => fourcc(b"YUYV"),
             V4l2Format::Grey => fourcc(b"GREY"),
+            V4l2Format::Mjpeg => fourcc(b"MJPG"),
         };
         let mut format: Format = zeroed();
         format.kind = BUF_TYPE_VIDEO_CAPTURE;
@@ -263,12 +269,10 @@ impl V4l2Capture {
         }
         self.width = format.pix.width as usize;
         self.height = format.pix.height as usize;
-        let bpp = if params.format == V4l2Format::Yuyv {
-            2
-        } else {
-            1
-        };
-        self.stride = (format.pix.bytesperline as usize).max(self.width * bpp);
+        // A compressed frame has no rows; its length is the buffer's `bytesused`.
+        self.stride = bytes_per_pixel(params.format).map_or(0, |bpp| {
+            (format.pix.bytesperline as usize).max(self.width * bpp)
+        });
 
         let mut request = RequestBuffers {
             count: params.buffers,
@@ -398,6 +402,7 @@ mod tests {
         assert_eq!(VIDIOC_QBUF, 0xc058_560f);
         assert_eq!(VIDIOC_STREAMON, 0x4004_5612);
         assert_eq!(fourcc(b"YUYV"), 0x5659_5559);
+        assert_eq!(fourcc(b"MJPG"), 0x4750_4A4D);
     }
 
     #[test]

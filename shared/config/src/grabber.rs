@@ -143,6 +143,9 @@ pub enum V4l2Format {
     Yuyv,
     /// 8-bit greyscale (`GREY`).
     Grey,
+    /// Motion-JPEG (`MJPG`): one baseline JPEG per buffer; the grey level is the decoded luma.
+    /// The only format in which cheap HDMI-to-USB grabbers deliver 720p/1080p at 30 fps.
+    Mjpeg,
 }
 
 /// A region of interest in device pixels; `width`/`height` 0 mean "to the frame's edge".
@@ -224,5 +227,23 @@ impl V4l2Section {
             self.capture_height - self.roi.y.min(self.capture_height),
         );
         validate_spacing(at, self.pixel_spacing_mm, p);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn v4l2_format_parses_from_toml() {
+        for (name, format) in [
+            ("yuyv", V4l2Format::Yuyv),
+            ("grey", V4l2Format::Grey),
+            ("mjpeg", V4l2Format::Mjpeg),
+        ] {
+            let v4l2: V4l2Section = toml::from_str(&format!("format = \"{name}\"")).unwrap();
+            assert_eq!(v4l2.format, format, "{name}");
+        }
+        assert!(toml::from_str::<V4l2Section>("format = \"h264\"").is_err());
     }
 }
