@@ -140,6 +140,9 @@ def main() -> None:
     parser.add_argument("--max-minutes", type=float, default=18.0,
                         help="stop training (stage 2) after this many minutes from the start")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
+    parser.add_argument("--resume", type=Path,
+                        help="start from these estimator weights (e.g. runs/estimator-lite-stage1.pt of an earlier "
+                             "run); parameters the file lacks keep their initial values")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -166,6 +169,13 @@ def main() -> None:
           f"recordings; {(time.monotonic() - started) / 60:.1f} min", flush=True)
 
     est = estimator.lite()
+    resumed = ""
+    if args.resume:
+        missing, unexpected = est.load_state_dict(torch.load(args.resume, weights_only=True), strict=False)
+        if unexpected:
+            raise ValueError(f"{args.resume}: parameters {unexpected} are not in the lite estimator")
+        resumed = f"initialised from {args.resume.name}" + (f" (new: {', '.join(missing)})" if missing else "") + "; "
+        print(resumed, flush=True)
     optimiser = torch.optim.Adam(est.parameters(), lr=args.lr)
     direct_steps, direct_losses = 0, []
     while (time.monotonic() - started) / 60 < args.direct_minutes:
@@ -218,7 +228,7 @@ def main() -> None:
     # Without stage 2 steps the model is the one validated after stage 1.
     scores = validate(est, seg, val_recs, args.val_every) if steps else direct_scores
     print(f"held-out closed loop: {describe(scores)}", flush=True)
-    notes = (f"gaze residual; stage 1: {direct_steps} steps of batch {args.direct_batch}, BCE+soft Dice against "
+    notes = (f"gaze and mask residuals; {resumed}stage 1: {direct_steps} steps of batch {args.direct_batch}, BCE+soft Dice against "
              f"the pseudo attention of the intended vessel (held-out closed loop after it: "
              f"{describe(direct_scores)}); stage 2: {epochs_done} epochs{' (last partial)' if stopped else ''}, "
              f"{steps} steps of batch {args.batch}, Dice+BCE through the frozen segmenter-lite; Adam lr {args.lr}, "

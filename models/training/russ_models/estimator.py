@@ -11,6 +11,12 @@ is added to the head's pre-sigmoid logits (with the head starting at zero weight
 -GAZE_SKIP_SCALE / 2), so an untrained estimator already outputs sigmoid(8 g - 4) of the newest
 gaze, about the raw gaze heatmap, and training learns the corrections (ignore glances, follow the
 fixated vessel, use the masks) instead of re-learning to copy gaze through the encoders.
+
+Mask residual: the newest mask of the history (the segmenter's mask of the previous frame, i.e.
+where the attended vessel is now), times a second learned scale that starts at zero, is added to
+the same logits. It gives the decoder the vessel's position at full resolution, which the
+pseudo attention target is centred on, without it having to pass through the pooled encoders;
+starting at zero keeps the untrained output equal to the gaze residual alone.
 """
 
 import torch
@@ -112,6 +118,7 @@ class IntentionEstimator(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.constant_(self.head.bias, -GAZE_SKIP_SCALE / 2)
         self.gaze_skip_scale = nn.Parameter(torch.tensor(GAZE_SKIP_SCALE))
+        self.mask_skip_scale = nn.Parameter(torch.tensor(0.0))
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
         gaze_features = self.gaze_encoder(self.time_pool(gaze_history))
@@ -123,7 +130,8 @@ class IntentionEstimator(nn.Module):
             level = len(gaze) - 2 - i
             x = decoder(torch.cat([self.up(x), gaze[level], mask[level]], dim=1))
         newest_gaze = gaze_history[:, :, -GAZE_SKIP_FRAMES:].mean(dim=2)
-        return torch.sigmoid(self.head(x) + self.gaze_skip_scale * newest_gaze)
+        newest_mask = mask_history[:, :, -1]
+        return torch.sigmoid(self.head(x) + self.gaze_skip_scale * newest_gaze + self.mask_skip_scale * newest_mask)
 
 
 def lite() -> IntentionEstimator:
