@@ -2,7 +2,8 @@
 --gaze-recordings R` folder in two stages (paper sec. III-B, IV-A), then exports it to ONNX with
 its fixture and manifest entry.
 
-    .venv/bin/python train_estimator.py --sim /work/data/sim-gaze --direct-minutes 12 --max-minutes 18
+    .venv/bin/python train_estimator.py --sim /work/data/sim-gaze --select /work/data/sim-select \
+        --direct-minutes 22 --max-minutes 38
 
 Stage 1, direct supervision (`--direct-minutes`, no segmenter in the loop, ~10x cheaper a step):
 the target is the pseudo attention heatmap (russ_models.heatmap, at 64x64) of the vessel the
@@ -15,14 +16,17 @@ imperfect and blank (zeros). The imperfect ones are label-made (the mask of the 
 was on, wrong during glances; the intended vessel's mask shifted/dilated/eroded) and, for
 `--imperfect-per-sweep` recordings, the frozen segmenter's masks from the raw gaze heatmaps.
 
-Held out, never trained on: the last quarter of the simulated volunteers (of 8: 6 and 7). The
-validation runs the loop as the live system does: each held-out recording frame by frame, the
-mask history fed back from the segmenter's own masks; its Dice (the last epoch's, no model
-selection) is compared with the segmenter given the raw gaze heatmap and given the pseudo heatmap
-of the intended vessel, on the same frames. `--threads` torch threads.
+The closed loop runs a recording as the live system does: frame by frame, the mask history fed
+back from the segmenter's own masks. Model selection runs it on `--select`, a dataset of other
+volunteers (another seed), one recording per sweep: after stage 1 and every `--select-every`
+stage-2 steps; the weights with the best Dice are exported. Held out, never trained on nor
+selected with: the last quarter of the `--sim` volunteers (of 8: 6 and 7); their closed-loop
+Dice is the manifest's validation Dice, next to the segmenter given the raw gaze heatmap and
+given the pseudo heatmap of the intended vessel, on the same frames. `--threads` torch threads.
 """
 
 import argparse
+import copy
 import time
 from pathlib import Path
 
@@ -76,42 +80,60 @@ def batch(recs, pairs, rng: np.random.Generator):
     return stack(gaze), stack(masks), stack(images), stack(targets), stack(attentions)
 
 
-def closed_loop(est, seg, rec: recordings.Recording, rng: np.random.Generator, every: int) -> dict[str, list[float]]:
-    """Runs one recording as the live system does; Dice per scored frame (every `every`-th with
-    the intended vessel in view) of the segmenter given the estimated attention, the raw gaze
-    heatmap, and the pseudo heatmap of the intended vessel."""
-    gaze_ring = torch.zeros(1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
+def selection_recordings(root: Path) -> list[recordings.Recording]:
+    """One recording per sweep of the selection dataset, cycling through the recording kinds
+    (start on the superficial or the deep vessel, with or without a switch) by volunteer."""
+    recs = recordings.load_recordings(root, set(range(len(data.read_index(root)["volunteers"]))))
+    per_sweep = 1 + max(rec.index for rec in recs)
+    return [rec for rec in recs if rec.index == rec.sweep.volunteer % per_sweep]
+
+
+def closed_loop(est, seg, recs: list[recordings.Recording], rng: np.random.Generator, every: int,
+                baselines: bool = True) -> dict[str, list[float]]:
+    """Runs the recordings side by side (one batch row each), each as the live system does; Dice
+    per scored frame (every `every`-th with the intended vessel in view) of the segmenter given
+    the estimated attention and, with `baselines`, the raw gaze heatmap and the pseudo heatmap of
+    the intended vessel. A recording that has ended keeps running on blank frames, unscored."""
+    n = len(recs)
+    gaze_ring = torch.zeros(n, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
     mask_ring = torch.zeros_like(gaze_ring)
-    previous_mask = torch.zeros(HISTORY_SIZE, HISTORY_SIZE)
-    scores = {"estimated": [], "raw gaze": [], "pseudo": []}
+    previous_masks = torch.zeros(n, HISTORY_SIZE, HISTORY_SIZE)
+    blank_gaze = np.zeros((HISTORY_SIZE, HISTORY_SIZE), dtype=np.uint8)
+    blank_image = np.zeros((recordings.SEGMENTER_SIZE,) * 2, dtype=np.float32)
+    scores = {"estimated": []} | ({"raw gaze": [], "pseudo": []} if baselines else {})
     with torch.no_grad():
-        for t in range(rec.frames):
-            gaze = torch.from_numpy(rec.gaze[t].astype(np.float32) / 255.0)
+        for t in range(max(rec.frames for rec in recs)):
+            live = [t < rec.frames for rec in recs]
+            gaze = torch.from_numpy(np.stack([rec.gaze[t] if on else blank_gaze for rec, on in zip(recs, live)])
+                                    .astype(np.float32) / 255.0)
+            images = torch.from_numpy(np.stack([rec.sweep.images[t] if on else blank_image
+                                                for rec, on in zip(recs, live)]))[:, None]
             gaze_ring = torch.roll(gaze_ring, -1, dims=2)
             mask_ring = torch.roll(mask_ring, -1, dims=2)
-            gaze_ring[0, 0, -1] = gaze
-            mask_ring[0, 0, -1] = previous_mask
-            image = torch.from_numpy(rec.sweep.images[t])[None, None]
-            mask = seg(image, recordings.upsample(est(gaze_ring, mask_ring)))[0, 0]
-            previous_mask = torch.from_numpy(recordings.halve((mask > 0.5).numpy()))
-            target = rec.target(t)
-            if t % every or target.sum() < data.MIN_INSTANCE_PX:
+            gaze_ring[:, 0, -1] = gaze
+            mask_ring[:, 0, -1] = previous_masks
+            masks = seg(images, recordings.upsample(est(gaze_ring, mask_ring)))[:, 0]
+            previous_masks = torch.from_numpy(recordings.halve((masks > 0.5).numpy()))
+            scored = [i for i, (rec, on) in enumerate(zip(recs, live))
+                      if on and t % every == 0 and rec.target(t).sum() >= data.MIN_INSTANCE_PX]
+            if not scored:
                 continue
-            raw = seg(image, recordings.upsample(gaze[None, None]))[0, 0]
-            pseudo = torch.from_numpy(pseudo_heatmap(target, recordings.SEGMENTER_SIZE, rng))[None, None]
-            scores["estimated"].append(dice_score(mask.numpy(), target))
-            scores["raw gaze"].append(dice_score(raw.numpy(), target))
-            scores["pseudo"].append(dice_score(seg(image, pseudo)[0, 0].numpy(), target))
+            targets = [recs[i].target(t) for i in scored]
+            scores["estimated"] += [dice_score(masks[i].numpy(), target) for i, target in zip(scored, targets)]
+            if not baselines:
+                continue
+            raw = seg(images[scored], recordings.upsample(gaze[scored, None]))[:, 0]
+            pseudo = torch.from_numpy(np.stack([pseudo_heatmap(target, recordings.SEGMENTER_SIZE, rng)
+                                                for target in targets]))[:, None]
+            given_pseudo = seg(images[scored], pseudo)[:, 0]
+            scores["raw gaze"] += [dice_score(m.numpy(), target) for m, target in zip(raw, targets)]
+            scores["pseudo"] += [dice_score(m.numpy(), target) for m, target in zip(given_pseudo, targets)]
     return scores
 
 
-def validate(est, seg, recs, every: int) -> dict[str, float]:
+def validate(est, seg, recs, every: int, baselines: bool = True) -> dict[str, float]:
     est.eval()
-    rng = np.random.default_rng(1234)
-    totals: dict[str, list[float]] = {}
-    for rec in recs:
-        for name, values in closed_loop(est, seg, rec, rng, every).items():
-            totals.setdefault(name, []).extend(values)
+    totals = closed_loop(est, seg, recs, np.random.default_rng(1234), every, baselines)
     est.train()
     return {name: float(np.mean(v)) for name, v in totals.items()} | {"frames": len(totals["estimated"])}
 
@@ -135,7 +157,11 @@ def main() -> None:
     parser.add_argument("--direct-batch", type=int, default=16)
     parser.add_argument("--epochs", type=int, default=3, help="most epochs of stage 2")
     parser.add_argument("--batch", type=int, default=8, help="stage 2 batch")
-    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--lr", type=float, default=1e-3, help="stage 1 Adam learning rate")
+    parser.add_argument("--finetune-lr", type=float, default=3e-4, help="stage 2 Adam learning rate")
+    parser.add_argument("--select", type=Path, required=True,
+                        help="`russ dataset sim` folder (another seed) whose recordings choose the exported weights")
+    parser.add_argument("--select-every", type=int, default=400, help="stage 2 steps between selection checks")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-minutes", type=float, default=18.0,
                         help="stop training (stage 2) after this many minutes from the start")
@@ -163,10 +189,11 @@ def main() -> None:
     for rec in train_recs:
         if rec.index < args.imperfect_per_sweep:
             recordings.precompute_imperfect(rec, seg)
+    select_recs = selection_recordings(args.select)
     pairs = training_windows(train_recs, args.stride)
     print(f"estimator: {len(train_recs)} training recordings ({len(pairs)} windows), {len(val_recs)} held-out "
           f"recordings of volunteers {held}; imperfect masks of {sum(r.imperfect is not None for r in train_recs)} "
-          f"recordings; {(time.monotonic() - started) / 60:.1f} min", flush=True)
+          f"recordings; {len(select_recs)} selection recordings; {(time.monotonic() - started) / 60:.1f} min", flush=True)
 
     est = estimator.lite()
     resumed = ""
@@ -193,11 +220,21 @@ def main() -> None:
                   f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
     direct_minutes = (time.monotonic() - started) / 60
     print(f"stage 1: {direct_steps} steps of batch {args.direct_batch}, {direct_minutes:.1f} min", flush=True)
-    direct_scores = validate(est, seg, val_recs, args.val_every)
-    print(f"held-out closed loop after stage 1: {describe(direct_scores)}  "
-          f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
     torch.save(est.state_dict(), RUNS / "estimator-lite-stage1.pt")
-    epochs_done, steps = 0, 0
+
+    def selection_dice(when: str) -> float:
+        dice = validate(est, seg, select_recs, args.val_every, baselines=False)["estimated"]
+        print(f"selection closed loop {when}: estimated {dice:.3f}  {(time.monotonic() - started) / 60:.1f} min",
+              flush=True)
+        return dice
+
+    # Model selection: the stage-1 model and every `--select-every` stage-2 steps compete on the
+    # selection recordings; the best is exported. Stage 2 gets a fresh, slower Adam: the
+    # segmenter's gradient is a different and noisier signal than stage 1's, and at stage 1's
+    # rate it undid the stage-1 gains in one run (models/training/runs-estimator.log, run 5).
+    best_dice, best_state, best_step = selection_dice("after stage 1"), copy.deepcopy(est.state_dict()), 0
+    optimiser = torch.optim.Adam(est.parameters(), lr=args.finetune_lr)
+    epochs_done, steps, selected_at = 0, 0, 0
     stopped = (time.monotonic() - started) / 60 > args.max_minutes
     for epoch in range(0 if stopped else args.epochs):
         losses = []
@@ -214,8 +251,13 @@ def main() -> None:
             if steps % 100 == 0:
                 print(f"  step {steps}  loss {np.mean(losses[-100:]):.4f}  "
                       f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
-            if (time.monotonic() - started) / 60 > args.max_minutes:
-                stopped = True
+            if steps % args.select_every == 0 or (time.monotonic() - started) / 60 > args.max_minutes:
+                selected_at = steps
+                dice = selection_dice(f"at stage 2 step {steps}")
+                if dice > best_dice:
+                    best_dice, best_state, best_step = dice, copy.deepcopy(est.state_dict()), steps
+            stopped = (time.monotonic() - started) / 60 > args.max_minutes
+            if stopped:
                 break
         epochs_done = epoch + 1
         print(f"epoch {epochs_done}  loss {np.mean(losses):.4f}  {(time.monotonic() - started) / 60:.1f} min",
@@ -223,16 +265,24 @@ def main() -> None:
         if stopped:
             print(f"stopping: over {args.max_minutes} minutes (epoch {epochs_done} partial)", flush=True)
             break
+    if steps > selected_at:
+        dice = selection_dice(f"at the last stage 2 step {steps}")
+        if dice > best_dice:
+            best_dice, best_state, best_step = dice, copy.deepcopy(est.state_dict()), steps
+    est.load_state_dict(best_state)
+    chosen = f"stage 2 step {best_step}" if best_step else "the end of stage 1"
+    print(f"selected: {chosen} (selection closed loop {best_dice:.3f})", flush=True)
     train_minutes = (time.monotonic() - started) / 60
 
-    # Without stage 2 steps the model is the one validated after stage 1.
-    scores = validate(est, seg, val_recs, args.val_every) if steps else direct_scores
+    scores = validate(est, seg, val_recs, args.val_every)
     print(f"held-out closed loop: {describe(scores)}", flush=True)
-    notes = (f"gaze and mask residuals; {resumed}stage 1: {direct_steps} steps of batch {args.direct_batch}, BCE+soft Dice against "
-             f"the pseudo attention of the intended vessel (held-out closed loop after it: "
-             f"{describe(direct_scores)}); stage 2: {epochs_done} epochs{' (last partial)' if stopped else ''}, "
-             f"{steps} steps of batch {args.batch}, Dice+BCE through the frozen segmenter-lite; Adam lr {args.lr}, "
-             f"seed {args.seed}, {train_minutes:.1f} min on {args.threads} CPU threads (with loading); "
+    notes = (f"gaze and mask residuals; {resumed}stage 1: {direct_steps} steps of batch {args.direct_batch}, "
+             f"BCE+soft Dice against the pseudo attention of the intended vessel, Adam lr {args.lr}; stage 2: "
+             f"{epochs_done} epochs{' (last partial)' if stopped else ''}, {steps} steps of batch {args.batch}, "
+             f"Dice+BCE through the frozen segmenter-lite, Adam lr {args.finetune_lr}; exported: the weights at "
+             f"{chosen}, the best of the selection checks (every {args.select_every} stage-2 steps, closed loop "
+             f"on {len(select_recs)} recordings of {args.select.name}, Dice {best_dice:.3f}); seed {args.seed}, "
+             f"{train_minutes:.1f} min on {args.threads} CPU threads (with loading and selection); "
              f"{len(train_recs)} recordings of volunteers 0-{held[0] - 1}, windows every {args.stride} frames "
              f"({len(pairs)}), mask histories perfect/imperfect/blank (imperfect: gaze-target vessel masks, "
              f"shifted/dilated/eroded intended masks, segmenter masks for {args.imperfect_per_sweep} "

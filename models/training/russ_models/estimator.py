@@ -20,6 +20,7 @@ starting at zero keeps the untrained output equal to the gaze residual alone.
 """
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 # Newest gaze heatmaps averaged into the residual (133 ms at 30 fps, about half a fixation).
@@ -28,14 +29,36 @@ GAZE_SKIP_FRAMES = 4
 GAZE_SKIP_SCALE = 8.0
 
 
+class TimeTapConv3d(nn.Conv3d):
+    """A 3x3x3 'same' Conv3d (no bias) that PyTorch runs as one 2D convolution: the three
+    temporal taps are stacked into channels and time is folded into the batch. Same weights and
+    result (to float rounding); with 1-16 channels PyTorch's CPU Conv3d is memory-bound and this
+    made a lite training step 1.16x faster. The ONNX export keeps a plain Conv3d, which ONNX
+    Runtime runs well."""
+
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__(in_channels, out_channels, 3, padding=1, bias=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.onnx.is_in_onnx_export():
+            return super().forward(x)
+        b, c, t, h, w = x.shape
+        padded = F.pad(x, (0, 0, 0, 0, 1, 1))
+        taps = torch.cat([padded[:, :, k : k + t] for k in range(3)], dim=1)
+        taps = taps.transpose(1, 2).reshape(b * t, 3 * c, h, w)
+        weight = self.weight.permute(0, 2, 1, 3, 4).reshape(self.out_channels, 3 * c, 3, 3)
+        y = F.conv2d(taps, weight, padding=1)
+        return y.reshape(b, t, self.out_channels, h, w).transpose(1, 2)
+
+
 class Conv3dBlock(nn.Module):
     def __init__(self, in_channels: int, out_channels: int):
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv3d(in_channels, out_channels, 3, padding=1, bias=False),
+            TimeTapConv3d(in_channels, out_channels),
             nn.BatchNorm3d(out_channels),
             nn.ReLU(inplace=True),
-            nn.Conv3d(out_channels, out_channels, 3, padding=1, bias=False),
+            TimeTapConv3d(out_channels, out_channels),
             nn.BatchNorm3d(out_channels),
             nn.ReLU(inplace=True),
         )
@@ -71,7 +94,14 @@ class TimeFold(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, _, _, h, w = x.shape
-        return self.mix(self.squeeze(x).reshape(b, self.folded, h, w))
+        if torch.onnx.is_in_onnx_export():
+            squeezed = self.squeeze(x)
+        else:
+            # The same 1x1x1 convolution as a channel contraction: PyTorch's CPU Conv3d took
+            # 30 % of a lite training step on these 1-2 channel maps, this a small fraction.
+            weight = self.squeeze.weight.flatten(1)
+            squeezed = torch.einsum("bcthw,oc->bothw", x, weight) + self.squeeze.bias.view(1, -1, 1, 1, 1)
+        return self.mix(squeezed.reshape(b, self.folded, h, w))
 
 
 class Encoder3d(nn.Module):
