@@ -186,3 +186,79 @@ fn sigterm_stops_every_child_even_one_that_ignores_it_and_leaves_no_iceoryx2_fil
     );
     assert!(Path::new(&sys.run_dir).exists());
 }
+
+/// Child pids of `pid` (its main thread's children: the ones it spawned).
+fn children(pid: u32) -> Vec<u32> {
+    std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+/// `russ experiment` runs `russ up` of the simulated system as its child. Killed (SIGTERM, the
+/// default action: no destructor runs), it must not leave that system running unsupervised:
+/// the kernel's parent-death signal stops `russ up`, which stops its services and cleans the
+/// run's iceoryx2 domain.
+#[test]
+fn a_killed_experiment_takes_its_system_down() {
+    let out = tempfile::tempdir().unwrap();
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml");
+    let mut cmd = Command::new(bin("russ"));
+    cmd.args(["experiment", "orientation", "--sweeps", "1", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(out.path())
+        .env_remove("RUSS_DOMAIN");
+    let mut experiment = Peer::spawn(cmd);
+    let pid = experiment.child.id();
+    // The first run is sweep 1 with the correction; its `russ up` writes its status there.
+    let domain = format!("exp-{}-s1-with", pid % 100_000);
+    let status_path = out
+        .path()
+        .join("runs/sweep1-with")
+        .join(&domain)
+        .join("status.json");
+    let deadline = Instant::now() + WAIT;
+    let (up, services) = loop {
+        let st: Value = std::fs::read(&status_path)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .unwrap_or(Value::Null);
+        let pids: Vec<u32> = st["services"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|s| s["pid"].as_u64())
+            .map(|p| p as u32)
+            .collect();
+        let ups = children(pid);
+        if ups.len() == 1
+            && !pids.is_empty()
+            && pids.len() == st["services"].as_array().unwrap().len()
+        {
+            break (ups[0], pids);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the experiment's system never started all its services; status: {st}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    experiment.signal(libc::SIGTERM);
+    experiment
+        .wait_exit(WAIT)
+        .expect("the experiment dies of SIGTERM");
+    let deadline = Instant::now() + WAIT;
+    for p in std::iter::once(up).chain(services) {
+        while pid_alive(p) {
+            assert!(
+                Instant::now() < deadline,
+                "process {p} (russ up {up} or one of its services) outlived the killed experiment"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    let left = Domain::new(&domain).unwrap().leftover_files();
+    assert!(left.is_empty(), "iceoryx2 files left behind: {left:?}");
+}

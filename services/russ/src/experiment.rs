@@ -14,6 +14,7 @@
 //! `runs/<sweepN-with|without>/`: its config, the `russ up` log and `frames.csv` (per-frame
 //! values of the scan phase).
 
+use crate::supervisor::terminate_with_parent;
 use russ_config::SystemConfig;
 use russ_core::messages::{ProbeTruth, RobotState, VesselMaskHeader};
 use russ_core::monotonic_ns;
@@ -322,7 +323,8 @@ fn run_config(
     Ok((text, config))
 }
 
-/// `russ up` of one run; stopped (SIGTERM, then SIGKILL) when dropped.
+/// `russ up` of one run; stopped (SIGTERM, then SIGKILL) when dropped, and sent SIGTERM by the
+/// kernel if this process is killed before it can drop it.
 struct System {
     child: Child,
 }
@@ -338,7 +340,7 @@ impl System {
         let log_err = log_file
             .try_clone()
             .map_err(io_error(log.display().to_string()))?;
-        let child = Command::new(russ)
+        let child = terminate_with_parent(&mut Command::new(russ))
             .arg("up")
             .arg("--config")
             .arg(config)

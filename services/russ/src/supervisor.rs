@@ -98,6 +98,19 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
+/// Makes the child get SIGTERM when the thread that spawns it dies, however it dies (SIGKILL
+/// included): without this a killed parent leaves its children running a system nobody
+/// supervises. Spawn from a thread that lives as long as the child should.
+pub(crate) fn terminate_with_parent(cmd: &mut Command) -> &mut Command {
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        })
+    }
+}
+
 fn send_signal(child: &Child, signal: i32) {
     // SAFETY: kill(2) with a pid we spawned and have not reaped yet, so it cannot name another process.
     unsafe {
@@ -351,13 +364,7 @@ impl Supervised {
             .env("RUSS_DOMAIN", opts.domain.name())
             .env("RUSS_SERVICE", &self.name)
             .process_group(0);
-        // SAFETY: only async-signal-safe calls between fork and exec.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
+        terminate_with_parent(&mut cmd);
         self.started = Instant::now();
         self.last_beat = None;
         match cmd.spawn() {
