@@ -152,7 +152,7 @@ def main() -> None:
     parser.add_argument("--stride", type=int, default=3, help="training windows every n frames")
     parser.add_argument("--val-recordings-per-sweep", type=int, default=1)
     parser.add_argument("--val-every", type=int, default=4, help="score every n-th frame of the closed loop")
-    parser.add_argument("--direct-minutes", type=float, default=12.0,
+    parser.add_argument("--direct-minutes", type=float, default=22.0,
                         help="stage 1 (direct supervision by pseudo attention) until this many minutes")
     parser.add_argument("--direct-batch", type=int, default=16)
     parser.add_argument("--epochs", type=int, default=3, help="most epochs of stage 2")
@@ -163,7 +163,7 @@ def main() -> None:
                         help="`russ dataset sim` folder (another seed) whose recordings choose the exported weights")
     parser.add_argument("--select-every", type=int, default=400, help="stage 2 steps between selection checks")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-minutes", type=float, default=18.0,
+    parser.add_argument("--max-minutes", type=float, default=38.0,
                         help="stop training (stage 2) after this many minutes from the start")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--resume", type=Path,
