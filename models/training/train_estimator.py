@@ -222,17 +222,21 @@ def main() -> None:
     print(f"stage 1: {direct_steps} steps of batch {args.direct_batch}, {direct_minutes:.1f} min", flush=True)
     torch.save(est.state_dict(), RUNS / "estimator-lite-stage1.pt")
 
-    def selection_dice(when: str) -> float:
+    best = {"dice": -1.0, "state": None, "step": 0}
+
+    def select(when: str, step: int) -> None:
+        """Scores the current weights on the selection recordings and keeps them if best."""
         dice = validate(est, seg, select_recs, args.val_every, baselines=False)["estimated"]
         print(f"selection closed loop {when}: estimated {dice:.3f}  {(time.monotonic() - started) / 60:.1f} min",
               flush=True)
-        return dice
+        if dice > best["dice"]:
+            best.update(dice=dice, state=copy.deepcopy(est.state_dict()), step=step)
 
     # Model selection: the stage-1 model and every `--select-every` stage-2 steps compete on the
     # selection recordings; the best is exported. Stage 2 gets a fresh, slower Adam: the
     # segmenter's gradient is a different and noisier signal than stage 1's, and at stage 1's
     # rate it undid the stage-1 gains in one run (models/training/runs-estimator.log, run 5).
-    best_dice, best_state, best_step = selection_dice("after stage 1"), copy.deepcopy(est.state_dict()), 0
+    select("after stage 1", 0)
     optimiser = torch.optim.Adam(est.parameters(), lr=args.finetune_lr)
     epochs_done, steps, selected_at = 0, 0, 0
     stopped = (time.monotonic() - started) / 60 > args.max_minutes
@@ -253,9 +257,7 @@ def main() -> None:
                       f"{(time.monotonic() - started) / 60:.1f} min", flush=True)
             if steps % args.select_every == 0 or (time.monotonic() - started) / 60 > args.max_minutes:
                 selected_at = steps
-                dice = selection_dice(f"at stage 2 step {steps}")
-                if dice > best_dice:
-                    best_dice, best_state, best_step = dice, copy.deepcopy(est.state_dict()), steps
+                select(f"at stage 2 step {steps}", steps)
             stopped = (time.monotonic() - started) / 60 > args.max_minutes
             if stopped:
                 break
@@ -266,12 +268,10 @@ def main() -> None:
             print(f"stopping: over {args.max_minutes} minutes (epoch {epochs_done} partial)", flush=True)
             break
     if steps > selected_at:
-        dice = selection_dice(f"at the last stage 2 step {steps}")
-        if dice > best_dice:
-            best_dice, best_state, best_step = dice, copy.deepcopy(est.state_dict()), steps
-    est.load_state_dict(best_state)
-    chosen = f"stage 2 step {best_step}" if best_step else "the end of stage 1"
-    print(f"selected: {chosen} (selection closed loop {best_dice:.3f})", flush=True)
+        select(f"at the last stage 2 step {steps}", steps)
+    est.load_state_dict(best["state"])
+    chosen = f"stage 2 step {best['step']}" if best["step"] else "the end of stage 1"
+    print(f"selected: {chosen} (selection closed loop {best['dice']:.3f})", flush=True)
     train_minutes = (time.monotonic() - started) / 60
 
     scores = validate(est, seg, val_recs, args.val_every)
@@ -281,7 +281,7 @@ def main() -> None:
              f"{epochs_done} epochs{' (last partial)' if stopped else ''}, {steps} steps of batch {args.batch}, "
              f"Dice+BCE through the frozen segmenter-lite, Adam lr {args.finetune_lr}; exported: the weights at "
              f"{chosen}, the best of the selection checks (every {args.select_every} stage-2 steps, closed loop "
-             f"on {len(select_recs)} recordings of {args.select.name}, Dice {best_dice:.3f}); seed {args.seed}, "
+             f"on {len(select_recs)} recordings of {args.select.name}, Dice {best['dice']:.3f}); seed {args.seed}, "
              f"{train_minutes:.1f} min on {args.threads} CPU threads (with loading and selection); "
              f"{len(train_recs)} recordings of volunteers 0-{held[0] - 1}, windows every {args.stride} frames "
              f"({len(pairs)}), mask histories perfect/imperfect/blank (imperfect: gaze-target vessel masks, "
