@@ -51,8 +51,12 @@ fn up(sys: &System) -> Peer {
 }
 
 fn status(sys: &System) -> Value {
-    let path = sys.run_dir.join(&sys.domain).join("status.json");
-    std::fs::read(&path)
+    read_status(&sys.run_dir.join(&sys.domain).join("status.json"))
+}
+
+/// A `russ up` status file, or null while it does not exist (yet).
+fn read_status(path: &Path) -> Value {
+    std::fs::read(path)
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or(Value::Null)
@@ -221,10 +225,7 @@ fn a_killed_experiment_takes_its_system_down() {
         .join("status.json");
     let deadline = Instant::now() + WAIT;
     let (up, services) = loop {
-        let st: Value = std::fs::read(&status_path)
-            .ok()
-            .and_then(|b| serde_json::from_slice(&b).ok())
-            .unwrap_or(Value::Null);
+        let st = read_status(&status_path);
         let pids: Vec<u32> = st["services"]
             .as_array()
             .into_iter()
