@@ -1,7 +1,7 @@
 //! A short smoke run of `russ bench pipeline`: the whole simulated system for 20 s under the
 //! heuristic estimator. It checks that the benchmark measures the running system (replies
-//! graded by robot-sim, the controller's loop and end-to-end tables, every service's memory)
-//! and writes both files; it asserts no time.
+//! graded by robot-sim, the controller's loop and end-to-end tables, every service's memory,
+//! the frame account) and writes both files; it asserts no time.
 
 use russ_tests::{Peer, bin};
 use std::path::Path;
@@ -58,6 +58,32 @@ fn bench_pipeline_measures_the_running_system_and_writes_its_tables() {
             "{service}: {memory:?}"
         );
     }
+    // Every captured frame is commanded, late or dropped by a named stage. What is left is
+    // the frames between stages when the tables were taken: each process publishes its table
+    // once a second, so the grabber's count can be up to a second (30 frames) behind or ahead
+    // of the others', plus the frames in the pipeline. A frame lost without a count makes the
+    // remainder grow with the run (600 frames in 20 s if none were counted).
+    let frames = &run["frames"];
+    let count = |key: &str| {
+        frames[key]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{key}: {frames}"))
+    };
+    let captured = count("captured");
+    assert!(captured > 100, "{frames}");
+    assert!(count("commanded") > 0, "{frames}");
+    let by_reason: u64 = frames["dropped_by"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(by_reason, count("dropped"), "{frames}");
+    let in_flight = frames["in_flight"].as_i64().unwrap();
+    assert!(
+        (-40..=90).contains(&in_flight),
+        "{in_flight} frames unaccounted for: {frames}"
+    );
     assert!(json["machine"]["cores"].as_u64() > Some(0));
     let markdown = std::fs::read_to_string(out.path().join("pipeline.md")).unwrap();
     assert!(markdown.contains("| heuristic |"), "{markdown}");

@@ -111,7 +111,7 @@ fn a_service_cannot_open_a_port_the_channel_graph_does_not_give_it() {
     let domain = Domain::new(&d).unwrap();
     let ipc = russ_ipc::Ipc::open("controller", &domain).unwrap();
     assert!(
-        ipc.latest::<russ_ipc::channels::Masks>(russ_ipc::Shape::image(128, 128))
+        ipc.subscriber::<russ_ipc::channels::Masks>(russ_ipc::Shape::image(128, 128))
             .is_ok()
     );
     let err = ipc

@@ -209,6 +209,10 @@ pub struct CycleCounters {
     pub holds: u64,
     /// Times the robot's session left COMMANDING_ACTIVE.
     pub session_drops: u64,
+    /// Masks replaced by a newer one before a command came from them, while commanding.
+    pub masks_superseded: u64,
+    /// Masks replaced unused while the session was not commanding.
+    pub masks_not_commanding: u64,
 }
 
 /// One FRI cycle of the client: decode, session, controller, reply.
@@ -219,6 +223,9 @@ pub struct ControlCycle {
     mask: Option<MaskInput>,
     /// The newest mask has not yet produced a command.
     mask_unused: bool,
+    /// The last fresh message ran the control law in COMMANDING_ACTIVE (a mask there is
+    /// commanded at the next reply).
+    commanding: bool,
     /// The joint positions of the last reply, what a hold repeats.
     last_command: Option<Joints>,
     /// The newest measured joints and external torques seen, for telemetry.
@@ -250,6 +257,7 @@ impl ControlCycle {
             controller: Controller::new(params),
             mask: None,
             mask_unused: false,
+            commanding: false,
             last_command: None,
             last_measured: [0.0; 7],
             last_torque: [0.0; 7],
@@ -259,8 +267,16 @@ impl ControlCycle {
         }
     }
 
-    /// A new mask arrived (the newest one wins).
+    /// A new mask arrived (the newest one wins; one that gave no command yet is counted as
+    /// dropped, superseded or not commanding).
     pub fn set_mask(&mut self, mask: Option<MaskInput>) {
+        if self.mask_unused {
+            if self.commanding {
+                self.counters.masks_superseded += 1;
+            } else {
+                self.counters.masks_not_commanding += 1;
+            }
+        }
         self.counters.masks += 1;
         self.mask = mask;
         self.mask_unused = mask.is_some();
@@ -287,6 +303,11 @@ impl ControlCycle {
 
     pub fn session(&self) -> &ClientSession {
         &self.session
+    }
+
+    /// The last fresh message ran the control law in COMMANDING_ACTIVE.
+    pub fn is_commanding(&self) -> bool {
+        self.commanding
     }
 
     pub fn counters(&self) -> &CycleCounters {
@@ -383,6 +404,7 @@ impl ControlCycle {
         }
 
         let active = message.session_state() == Some(SessionState::CommandingActive);
+        self.commanding = active && matches!(action, CycleAction::Control(_));
         let mut first_command_of = None;
         let reply_len = if verdict.reply_due {
             let reply = CommandMessage {

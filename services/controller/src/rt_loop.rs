@@ -52,6 +52,14 @@ pub struct LoopShared {
     pub socket_errors: AtomicU64,
     /// Times the robot's session left COMMANDING_ACTIVE.
     pub session_drops: AtomicU64,
+    /// The newest mask generation the loop has taken from the slot.
+    pub mask_taken: AtomicU64,
+    /// The loop's last fresh message ran the control law in COMMANDING_ACTIVE.
+    pub commanding: AtomicBool,
+    /// Masks the loop replaced before they gave a command, while commanding / while not
+    /// (`CycleCounters`).
+    pub masks_superseded: AtomicU64,
+    pub masks_not_commanding: AtomicU64,
 }
 
 impl LoopShared {
@@ -65,13 +73,21 @@ impl LoopShared {
             link_counts: std::array::from_fn(|_| AtomicU64::new(0)),
             socket_errors: AtomicU64::new(0),
             session_drops: AtomicU64::new(0),
+            mask_taken: AtomicU64::new(0),
+            commanding: AtomicBool::new(false),
+            masks_superseded: AtomicU64::new(0),
+            masks_not_commanding: AtomicU64::new(0),
         }
     }
 
-    /// Hands a new mask to the loop (the newest wins).
-    pub fn publish_mask(&self, mask: Option<MaskInput>) {
-        let generation = self.mask.load().generation + 1;
+    /// Hands a new mask to the loop (the newest wins). Returns the mask it replaced if the
+    /// loop never took that one from the slot.
+    pub fn publish_mask(&self, mask: Option<MaskInput>) -> Option<MaskInput> {
+        let previous = self.mask.load();
+        let generation = previous.generation + 1;
         self.mask.store(MaskSlot { generation, mask });
+        let taken = self.mask_taken.load(Ordering::Acquire);
+        previous.mask.filter(|_| previous.generation > taken)
     }
 }
 
@@ -173,13 +189,24 @@ impl RtLoop {
             if slot.generation != mask_generation {
                 mask_generation = slot.generation;
                 self.cycle.set_mask(slot.mask);
+                shared.mask_taken.store(mask_generation, Ordering::Release);
             }
             let result = self.cycle.on_datagram(datagram, received_ns, &mut out);
             self.cycle.set_foreign(self.link.foreign());
             self.publish_conditions(shared, &send);
+            let counters = self.cycle.counters();
             shared
                 .session_drops
-                .store(self.cycle.counters().session_drops, Ordering::Relaxed);
+                .store(counters.session_drops, Ordering::Relaxed);
+            shared
+                .masks_superseded
+                .store(counters.masks_superseded, Ordering::Relaxed);
+            shared
+                .masks_not_commanding
+                .store(counters.masks_not_commanding, Ordering::Relaxed);
+            shared
+                .commanding
+                .store(self.cycle.is_commanding(), Ordering::Relaxed);
             let Ok(output) = result else {
                 continue;
             };

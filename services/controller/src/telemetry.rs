@@ -7,7 +7,7 @@ use crate::rt_loop::LoopShared;
 use crate::{LoopStats, MaskInput, Telemetry};
 use crossbeam_channel::Receiver;
 use russ_config::Common;
-use russ_core::latency::{LatencyRecorder, format_table};
+use russ_core::latency::{DropReason, LatencyRecorder, format_table};
 use russ_core::messages::{LINK_CONDITION_SLOTS, LinkHealth};
 use russ_ipc::{
     ChannelOpenError, Ipc, Shape, SliceSubscriber, ValuePublisher, ValueSubscriber, channels,
@@ -35,6 +35,8 @@ pub struct TelemetryThread {
     reporter: Reporter,
     publish_errors: u64,
     mask_errors: u64,
+    /// The loop's drop counts already added to `latency`: superseded, not commanding.
+    loop_drops_counted: [u64; 2],
     next_report_ns: u64,
 }
 
@@ -51,7 +53,7 @@ impl TelemetryThread {
             * u64::from(robot.session.receive_multiplier)
             * 1_000_000;
         Ok(TelemetryThread {
-            masks: ipc.latest::<channels::Masks>(Shape::image(size, size))?,
+            masks: ipc.subscriber::<channels::Masks>(Shape::image(size, size))?,
             requests: ipc.value_subscriber::<channels::ScanRequests>()?,
             states: ipc.value_publisher::<channels::RobotStates>()?,
             loop_latency: ipc.value_publisher::<channels::Latency>()?,
@@ -62,6 +64,7 @@ impl TelemetryThread {
             reporter: Reporter::default(),
             publish_errors: 0,
             mask_errors: 0,
+            loop_drops_counted: [0; 2],
             next_report_ns: now_ns + REPORT_PERIOD_NS,
         })
     }
@@ -74,14 +77,18 @@ impl TelemetryThread {
     /// One pass: hands the newest mask and scan request to the loop, takes what the loop
     /// reported, and once a second publishes the loop table and link conditions.
     pub fn step(&mut self, shared: &LoopShared, rx: &Receiver<Telemetry>, now_ns: u64) {
-        match self.masks.receive_latest() {
-            Ok(Some(mask)) => shared.publish_mask(MaskInput::from_header(mask.header())),
-            Ok(None) => {}
-            Err(e) => {
-                self.mask_errors += 1;
-                self.reporter.warn("mask", e);
+        loop {
+            match self.masks.receive() {
+                Ok(Some(mask)) => self.hand_over(shared, MaskInput::from_header(mask.header())),
+                Ok(None) => break,
+                Err(e) => {
+                    self.mask_errors += 1;
+                    self.reporter.warn("mask", e);
+                    break;
+                }
             }
         }
+        self.count_loop_drops(shared);
         match self.requests.receive() {
             Ok(Some(request)) => shared.scan_request.store(request.kind, Ordering::Relaxed),
             Ok(None) => {}
@@ -103,6 +110,39 @@ impl TelemetryThread {
                 ..LinkHealth::default()
             });
             self.next_report_ns = now_ns + REPORT_PERIOD_NS;
+        }
+    }
+
+    /// Puts `mask` in the loop's slot, counting each frame that ends here: a mask without a
+    /// target, and a mask the loop never took from the slot.
+    fn hand_over(&mut self, shared: &LoopShared, mask: Option<MaskInput>) {
+        if mask.is_none() {
+            self.latency.count_dropped(DropReason::NoTarget, 1);
+        }
+        if shared.publish_mask(mask).is_some() {
+            let reason = if shared.commanding.load(Ordering::Relaxed) {
+                DropReason::Superseded
+            } else {
+                DropReason::NotCommanding
+            };
+            self.latency.count_dropped(reason, 1);
+        }
+    }
+
+    /// Adds what the loop counted since the last call to the frame account.
+    fn count_loop_drops(&mut self, shared: &LoopShared) {
+        let totals = [
+            shared.masks_superseded.load(Ordering::Relaxed),
+            shared.masks_not_commanding.load(Ordering::Relaxed),
+        ];
+        let reasons = [DropReason::Superseded, DropReason::NotCommanding];
+        for ((total, counted), reason) in totals
+            .into_iter()
+            .zip(&mut self.loop_drops_counted)
+            .zip(reasons)
+        {
+            self.latency.count_dropped(reason, total - *counted);
+            *counted = total;
         }
     }
 

@@ -327,6 +327,41 @@ fn a_mask_older_than_the_budget_is_traced_so_it_counts_as_a_budget_miss() {
 }
 
 #[test]
+fn a_mask_replaced_before_it_gave_a_command_is_counted_by_the_session_state() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    let now = 1_000 * MS;
+    let fresh = |at: u64| MaskInput::from_header(&mask(at - 5 * MS, 2.0));
+    cycle.set_mask(fresh(now));
+    cycle
+        .on_datagram(
+            &monitoring(1, SessionState::MonitoringReady, &HOME),
+            now,
+            &mut out,
+        )
+        .unwrap();
+    cycle.set_mask(fresh(now + 30 * MS));
+    assert_eq!(cycle.counters().masks_not_commanding, 1);
+    let output = cycle
+        .on_datagram(
+            &monitoring(2, SessionState::CommandingActive, &HOME),
+            now + 31 * MS,
+            &mut out,
+        )
+        .unwrap();
+    assert!(
+        output.first_command_of.is_some(),
+        "the second mask commands"
+    );
+    // Two masks within one cycle while commanding: the first never gives a command.
+    cycle.set_mask(fresh(now + 60 * MS));
+    cycle.set_mask(fresh(now + 61 * MS));
+    cycle.set_mask(None);
+    let c = cycle.counters();
+    assert_eq!((c.masks_superseded, c.masks_not_commanding), (2, 1));
+}
+
+#[test]
 fn a_mask_without_target_or_with_nan_gives_no_vision() {
     let mut header = mask(5, 1.0);
     header.target.found = 0;

@@ -16,7 +16,7 @@ pub mod v4l2;
 
 use russ_config::{GrabberSection, GrabberSource, V4l2Format, V4l2Section};
 use russ_core::clock::{Stage, Trace};
-use russ_core::latency::LatencyRecorder;
+use russ_core::latency::{DropReason, LatencyRecorder};
 use russ_core::messages::{FrameSource, Pose, ProbeTruth, RobotState, UsFrameHeader};
 use russ_core::monotonic_ns;
 use russ_ipc::{ChannelOpenError, Shape, SlicePublisher, ValueSubscriber, channels};
@@ -107,13 +107,17 @@ impl Output {
             };
         });
         self.seq += 1;
+        self.latency.count_captured();
+        // A frame whose fill failed still went out (0x0), so the segmenter counts it; one the
+        // channel refused ends here.
+        if let Err(e) = sent {
+            self.latency.count_dropped(DropReason::Failed, 1);
+            self.reporter.warn("frame publish", e);
+            return None;
+        }
         if let Err(e) = outcome {
             self.reporter
                 .warn("bad frame", format_args!("frame {}: {e}", trace.seq));
-            return None;
-        }
-        if let Err(e) = sent {
-            self.reporter.warn("frame publish", e);
             return None;
         }
         self.latency.record_stage(Stage::Grabber, &trace);

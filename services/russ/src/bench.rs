@@ -1,4 +1,6 @@
-//! `russ bench`: `transport` (one hop between two processes, [`transport`]) and `pipeline`.
+//! `russ bench`: `transport` (one hop between two processes, [`transport`]), `inference` (the
+//! models, [`inference`]), `pipeline` (below) and `all` (each of them, bounded, into
+//! `BENCHMARKS.md`).
 //!
 //! `russ bench pipeline`: the whole simulated system under `russ up` for a set time, in each
 //! estimator mode, scanning all the while (the scan is autostarted and started again whenever
@@ -12,11 +14,12 @@
 //! Each run gets a generated config in the output folder, its own iceoryx2 domain and UDP
 //! ports (as `russ experiment` does), so it neither disturbs nor is disturbed by another system.
 
+pub mod inference;
 pub mod transport;
 
 use crate::experiment::{System, free_udp_port, set_toml_key, toml_string};
 use crate::status::{read_status, status_path};
-use russ_core::latency::{LatencySnapshot, name_str};
+use russ_core::latency::{FrameAccount, LatencySnapshot, name_str};
 use russ_core::messages::{LinkHealth, ScanRequest};
 use russ_core::monotonic_ns;
 use russ_ipc::{Domain, Ipc, channels};
@@ -38,6 +41,29 @@ pub enum BenchCmd {
     /// The sending process of `russ bench transport` (started by it).
     #[command(hide = true)]
     TransportSend(transport::SendArgs),
+    /// Inference latency of the estimator and segmenter models: variants, threads, providers.
+    Inference(inference::InferenceArgs),
+    /// One provider and thread count of `russ bench inference` (started by it).
+    #[command(hide = true)]
+    InferenceRun(inference::RunArgs),
+    /// Every benchmark, bounded (about 20 minutes on 2 cores), into one BENCHMARKS.md.
+    All(AllArgs),
+}
+
+#[derive(clap::Args)]
+pub struct AllArgs {
+    /// The base config (the simulated system).
+    #[arg(long, default_value = "config/sim.toml")]
+    pub config: PathBuf,
+    /// How long each estimator mode of the pipeline benchmark runs, s.
+    #[arg(long, default_value_t = 330.0)]
+    pub pipeline_seconds: f64,
+    /// Folder for every benchmark's own files.
+    #[arg(long, default_value = "bench-results")]
+    pub out: PathBuf,
+    /// The combined report.
+    #[arg(long, default_value = "BENCHMARKS.md")]
+    pub benchmarks: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -136,6 +162,38 @@ pub struct Row {
     pub misses: u64,
 }
 
+/// The frame account of a run: captured = commanded + late + dropped + in flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct Frames {
+    pub captured: u64,
+    pub commanded: u64,
+    pub late: u64,
+    pub dropped: u64,
+    /// `{process} {reason}` -> frames.
+    pub dropped_by: BTreeMap<String, u64>,
+    pub in_flight: i64,
+    /// The account in one line, as `russ latency` prints it.
+    pub line: String,
+}
+
+impl Frames {
+    fn of(account: &FrameAccount) -> Frames {
+        Frames {
+            captured: account.captured,
+            commanded: account.commanded,
+            late: account.late,
+            dropped: account.dropped_total(),
+            dropped_by: account
+                .dropped
+                .iter()
+                .map(|(process, reason, n)| (format!("{process} {}", reason.name()), *n))
+                .collect(),
+            in_flight: account.in_flight(),
+            line: account.line(),
+        }
+    }
+}
+
 /// One estimator mode's run.
 #[derive(Debug, Clone, Serialize)]
 pub struct PipelineRun {
@@ -154,6 +212,8 @@ pub struct PipelineRun {
     pub controller_link_conditions: String,
     pub robot_link_conditions: String,
     pub latency: Vec<Row>,
+    /// Where the captured frames ended (`docs/ARCHITECTURE.md`, Frame accounting).
+    pub frames: Frames,
     /// CPU time the hypervisor took from this machine's vCPUs during the run (/proc/stat
     /// steal), % of all CPU time: stalls no scheduling inside the machine can prevent.
     pub host_steal_percent: f64,
@@ -169,7 +229,69 @@ pub fn run(cmd: BenchCmd) -> Result<(), crate::CliError> {
         BenchCmd::Pipeline(args) => run_pipeline(&args).map(|_| ()),
         BenchCmd::Transport(args) => transport::run(&args).map(|_| ()),
         BenchCmd::TransportSend(args) => transport::send(&args),
+        BenchCmd::Inference(args) => inference::run(&args).map(|_| ()),
+        BenchCmd::InferenceRun(args) => inference::run_one(&args),
+        BenchCmd::All(args) => run_all(&args),
     }
+}
+
+/// `russ bench all`: transport, inference and pipeline with bounds that keep the whole run
+/// near 20 minutes on 2 cores, then one BENCHMARKS.md made of their tables.
+fn run_all(args: &AllArgs) -> Result<(), crate::CliError> {
+    let started = Instant::now();
+    let transport = transport::TransportArgs {
+        samples: 300,
+        sizes: None,
+        out: args.out.clone(),
+    };
+    transport::run(&transport)?;
+    // The paper models take seconds per run on a CPU: a few runs each is all that fits.
+    let inference = inference::InferenceArgs {
+        config: args.config.clone(),
+        runs: 200,
+        warmup: 10,
+        threads: vec![1, 2],
+        variants: vec![russ_infer::Variant::Lite, russ_infer::Variant::Paper],
+        models: None,
+        max_seconds: 12.0,
+        out: args.out.clone(),
+    };
+    inference::run(&inference)?;
+    let pipeline = PipelineArgs {
+        config: args.config.clone(),
+        seconds: args.pipeline_seconds,
+        estimator: "both".into(),
+        out: args.out.clone(),
+    };
+    run_pipeline(&pipeline)?;
+    let mut md = format!(
+        "# Benchmarks\n\nWritten by `russ bench all --config {} --pipeline-seconds {} --out {}` \
+         at {}, in {:.1} min. Each section below is one benchmark's own report \
+         (`{}/*.md`, with JSON beside it).\n",
+        args.config.display(),
+        args.pipeline_seconds,
+        args.out.display(),
+        humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
+        started.elapsed().as_secs_f64() / 60.0,
+        args.out.display(),
+    );
+    for name in ["pipeline.md", "inference.md", "transport.md"] {
+        let path = args.out.join(name);
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        // One level down: each report's title becomes a section of this file.
+        for line in text.lines() {
+            if line.starts_with('#') {
+                md.push('#');
+            }
+            md.push_str(line);
+            md.push('\n');
+        }
+    }
+    std::fs::write(&args.benchmarks, &md)
+        .map_err(|e| format!("{}: {e}", args.benchmarks.display()))?;
+    println!("bench all: wrote {}", args.benchmarks.display());
+    Ok(())
 }
 
 /// Runs the pipeline benchmark and writes its files; returns the runs.
@@ -364,6 +486,16 @@ fn run_mode(
     let expected = robot.replies_on_time + robot.replies_late + robot.replies_missing;
     let bad = robot.replies_late + robot.replies_missing;
     let ms = |ns: u64| ns as f64 * 1e-6;
+    // One process, one snapshot: a service restarted during the run has an older one too.
+    let mut newest: BTreeMap<&str, &LatencySnapshot> = BTreeMap::new();
+    for ((process, _), snapshot) in &tables {
+        let slot = newest.entry(process.as_str()).or_insert(snapshot);
+        if snapshot.t_ns > slot.t_ns {
+            *slot = snapshot;
+        }
+    }
+    let newest: Vec<LatencySnapshot> = newest.into_values().copied().collect();
+    let frames = Frames::of(&FrameAccount::of(&newest));
     let latency_rows = tables
         .iter()
         .flat_map(|((process, _), snapshot)| {
@@ -396,6 +528,7 @@ fn run_mode(
         controller_link_conditions: LinkConditionCounts::from_slots(client.counts).summary(),
         robot_link_conditions: LinkConditionCounts::from_slots(robot.counts).summary(),
         latency: latency_rows,
+        frames,
         host_steal_percent,
         resident_mib: resident,
         failure,
@@ -436,11 +569,11 @@ fn pipeline_markdown(machine: &Machine, command: &str, runs: &[PipelineRun]) -> 
     );
     let _ = writeln!(
         md,
-        "| estimator | s | session drops | late / missing replies | bad % | robot-sim overruns | scans done / started | end-to-end p50 / p99 / max ms | budget misses | fri recv->send p99 ms | fri period p99 ms | host steal % |"
+        "| estimator | s | session drops | late / missing replies | bad % | robot-sim overruns | scans done / started | end-to-end p50 / p99 / max ms | budget misses | frames captured / commanded / late / dropped | fri recv->send p99 ms | fri period p99 ms | host steal % |"
     );
     let _ = writeln!(
         md,
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     for run in runs {
         let find = |process: &str, row: &str| {
@@ -451,7 +584,7 @@ fn pipeline_markdown(machine: &Machine, command: &str, runs: &[PipelineRun]) -> 
         let e2e = find("controller", "end-to-end");
         let _ = writeln!(
             md,
-            "| {} | {:.0} | {} | {} / {} | {:.3} | {} | {} / {} | {} | {} | {} | {} | {:.2} |",
+            "| {} | {:.0} | {} | {} / {} | {:.3} | {} | {} / {} | {} | {} | {} / {} / {} / {} | {} | {} | {:.2} |",
             run.estimator,
             run.seconds,
             run.session_drops,
@@ -466,6 +599,10 @@ fn pipeline_markdown(machine: &Machine, command: &str, runs: &[PipelineRun]) -> 
                 r.p50_ms, r.p99_ms, r.max_ms
             )),
             e2e.map_or("-".into(), |r| format!("{} of {}", r.misses, r.count)),
+            run.frames.captured,
+            run.frames.commanded,
+            run.frames.late,
+            run.frames.dropped,
             find("controller-loop", "fri recv->send")
                 .map_or("-".into(), |r| format!("{:.3}", r.p99_ms)),
             find("controller-loop", "fri period")
@@ -476,13 +613,14 @@ fn pipeline_markdown(machine: &Machine, command: &str, runs: &[PipelineRun]) -> 
     for run in runs {
         let _ = writeln!(
             md,
-            "\n## estimator {}\n\nLink conditions: controller {}; robot-sim {}.{}\n\n| process | row | count | p50 ms | p99 ms | max ms | over budget |\n|---|---|---:|---:|---:|---:|---:|",
+            "\n## estimator {}\n\nLink conditions: controller {}; robot-sim {}.{}\n\n{}.\n\n| process | row | count | p50 ms | p99 ms | max ms | over budget |\n|---|---|---:|---:|---:|---:|---:|",
             run.estimator,
             run.controller_link_conditions,
             run.robot_link_conditions,
             run.failure
                 .as_ref()
-                .map_or(String::new(), |f| format!(" Ended early: {f}."))
+                .map_or(String::new(), |f| format!(" Ended early: {f}.")),
+            run.frames.line,
         );
         for r in &run.latency {
             let _ = writeln!(

@@ -7,7 +7,7 @@
 //! stalls the loop longer than that. Only a matching map's stage stamps are merged into the
 //! mask's trace: a stale map's stamps belong to another frame.
 
-use russ_core::latency::LatencyRecorder;
+use russ_core::latency::{DropReason, LatencyRecorder, SequenceGaps};
 use russ_core::messages::UsFrameHeader;
 use russ_core::{Stage, monotonic_ns};
 use russ_ipc::{
@@ -45,6 +45,7 @@ pub struct SegmenterService {
     segmenter: Segmenter,
     newest_attention: Option<Received<channels::Attention>>,
     latency: LatencyRecorder,
+    frame_gaps: SequenceGaps,
     counters: Counters,
     reporter: Reporter,
 }
@@ -82,6 +83,7 @@ impl Service for SegmenterService {
             segmenter,
             newest_attention: None,
             latency: LatencyRecorder::new(ctx.budget_ns()),
+            frame_gaps: SequenceGaps::default(),
             counters: Counters::default(),
             reporter: Reporter::default(),
         })
@@ -95,6 +97,7 @@ impl Service for SegmenterService {
                 return Ok(Step::Continue);
             }
             Err(e) => {
+                self.latency.count_dropped(DropReason::Invalid, 1);
                 self.reporter.warn("bad frame", e);
                 return Ok(Step::Continue);
             }
@@ -103,6 +106,7 @@ impl Service for SegmenterService {
         let header = *frame.header();
         let seq = header.trace.seq;
         if let Err(problem) = check_frame(&header, self.frame_size) {
+            self.latency.count_dropped(DropReason::Invalid, 1);
             self.reporter.warn("bad frame", problem);
             return Ok(Step::Continue);
         }
@@ -157,7 +161,11 @@ impl Service for SegmenterService {
                     );
                 }
             }
-            (Err(e), _) => self.reporter.warn("mask not published", e),
+            (Err(e), _) => {
+                self.latency.count_dropped(DropReason::Failed, 1);
+                self.reporter.warn("mask not published", e);
+            }
+            // The mask went out without a target: the controller counts the frame.
             (_, Err(e)) => self.reporter.warn("bad frame", e),
         }
         Ok(Step::Continue)
@@ -169,14 +177,17 @@ impl Service for SegmenterService {
 }
 
 impl SegmenterService {
-    /// The newest queued frame; older queued ones are counted as skipped (the segmenter is
-    /// behind and latency matters more than completeness: the history fills a missing mask
-    /// with zeros).
+    /// The newest queued frame; older queued ones are counted as superseded (the segmenter
+    /// is behind and latency matters more than completeness: the history fills a missing
+    /// mask with zeros), and sequence numbers never received as unseen.
     fn newest_frame(&mut self) -> Result<Option<Received<channels::Frames>>, ReceiveError> {
         let mut newest = None;
         while let Some(frame) = self.frames.receive()? {
+            let unseen = self.frame_gaps.missing_before(frame.header().trace.seq);
+            self.latency.count_dropped(DropReason::Unseen, unseen);
             if newest.replace(frame).is_some() {
                 self.counters.skipped_frames += 1;
+                self.latency.count_dropped(DropReason::Superseded, 1);
             }
         }
         Ok(newest)

@@ -125,6 +125,10 @@ pub struct ServiceSpec {
     pub restart_window_s: u64,
     /// CPU core to pin the service's main (or real-time) thread to.
     pub cpu: Option<usize>,
+    /// Nice value of the process's ordinary threads (-20..19; below 0 needs CAP_SYS_NICE, and
+    /// the service warns and keeps 0 without it). Part of the CPU plan: the stages on the
+    /// frame-to-command path run ahead of those beside it.
+    pub nice: Option<i32>,
     /// Program and arguments; empty means the binary `russ-<name>` beside `russ`.
     pub command: Vec<String>,
     /// For a service with a `command`: the channels it publishes (iceoryx2 names such as
@@ -142,6 +146,7 @@ impl Default for ServiceSpec {
             max_restarts: 5,
             restart_window_s: 60,
             cpu: None,
+            nice: None,
             command: Vec::new(),
             publishes: Vec::new(),
             subscribes: Vec::new(),
@@ -186,6 +191,9 @@ impl Validate for ServiceSpec {
                     format!("a core index (this machine has {cores})"),
                 );
             }
+        }
+        if let Some(nice) = self.nice {
+            p.range(key(at, "nice"), nice, -20, 19);
         }
     }
 }

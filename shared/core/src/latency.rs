@@ -7,6 +7,14 @@
 //!
 //! The recorder is read from outside its process through [`LatencySnapshot`], a fixed-size
 //! message each service publishes about once a second (`russ latency` prints them).
+//!
+//! Frame accounting (`docs/ARCHITECTURE.md`, Timing): every captured frame ends in exactly one
+//! of three ways, each counted once by the stage where it happens. *Commanded* and *late* are
+//! the controller's end-to-end row (its count less its misses, and its misses: a frame whose
+//! mask came after the budget still produces a first command, which holds). *Dropped* is
+//! counted by the stage that dropped the frame, under a [`DropReason`]. The grabber counts
+//! every frame it *captured*; [`FrameAccount`] adds them up across the processes' snapshots,
+//! and what is left over is in flight.
 
 use crate::clock::{Stage, Trace};
 use hdrhistogram::Histogram;
@@ -51,6 +59,68 @@ impl Series {
     }
 }
 
+/// Why a stage dropped a frame (the frame, or the mask made from it, reached no command).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropReason {
+    /// A newer frame or mask came before this one was used: the stage keeps latency low by
+    /// taking the newest.
+    Superseded,
+    /// Sequence numbers the stage never received (a full queue replaced them, or they were
+    /// captured before the stage started).
+    Unseen,
+    /// The frame's header did not match the configured shape.
+    Invalid,
+    /// The stage's own work or its publish failed.
+    Failed,
+    /// The mask has no target vessel (or non-finite figures): the controller holds.
+    NoTarget,
+    /// The mask arrived while the robot's session was not commanding.
+    NotCommanding,
+}
+
+impl DropReason {
+    pub const COUNT: usize = 6;
+    pub const ALL: [DropReason; DropReason::COUNT] = [
+        DropReason::Superseded,
+        DropReason::Unseen,
+        DropReason::Invalid,
+        DropReason::Failed,
+        DropReason::NoTarget,
+        DropReason::NotCommanding,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            DropReason::Superseded => "superseded",
+            DropReason::Unseen => "unseen",
+            DropReason::Invalid => "invalid",
+            DropReason::Failed => "failed",
+            DropReason::NoTarget => "no target",
+            DropReason::NotCommanding => "not commanding",
+        }
+    }
+}
+
+/// Counts gaps in the sequence numbers a stage receives: the frames it never saw.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct SequenceGaps {
+    last: Option<u64>,
+}
+
+impl SequenceGaps {
+    /// The frames missing before `seq`. A sequence number that does not grow is a restarted
+    /// source (its counter begins again) and starts a new run, missing nothing.
+    pub fn missing_before(&mut self, seq: u64) -> u64 {
+        let missing = match self.last {
+            None => seq,
+            Some(last) if seq > last => seq - last - 1,
+            Some(_) => 0,
+        };
+        self.last = Some(seq);
+        missing
+    }
+}
+
 /// Latency histograms of one process.
 pub struct LatencyRecorder {
     budget_ns: u64,
@@ -60,6 +130,10 @@ pub struct LatencyRecorder {
     since_capture: Vec<Series>,
     /// Capture to the first robot command computed from the frame.
     end_to_end: Series,
+    /// Frames this process captured (the grabber).
+    captured: u64,
+    /// Frames this process dropped, by [`DropReason`].
+    dropped: [u64; DropReason::COUNT],
 }
 
 impl LatencyRecorder {
@@ -71,7 +145,19 @@ impl LatencyRecorder {
             processing: (0..Stage::COUNT).map(|_| Series::new()).collect(),
             since_capture: (0..Stage::COUNT).map(|_| Series::new()).collect(),
             end_to_end: Series::new(),
+            captured: 0,
+            dropped: [0; DropReason::COUNT],
         }
+    }
+
+    /// Counts a frame this process captured.
+    pub fn count_captured(&mut self) {
+        self.captured += 1;
+    }
+
+    /// Counts `frames` this process dropped for `reason`.
+    pub fn count_dropped(&mut self, reason: DropReason, frames: u64) {
+        self.dropped[reason as usize] += frames;
     }
 
     pub fn budget_ns(&self) -> u64 {
@@ -113,6 +199,8 @@ impl LatencyRecorder {
             pid,
             t_ns,
             budget_ns: self.budget_ns,
+            captured: self.captured,
+            dropped: self.dropped,
             ..LatencySnapshot::default()
         };
         let mut rows = Vec::with_capacity(MAX_LATENCY_ROWS);
@@ -198,6 +286,10 @@ pub struct LatencySnapshot {
     pub n_rows: u32,
     pub t_ns: u64,
     pub budget_ns: u64,
+    /// Frames this process captured.
+    pub captured: u64,
+    /// Frames this process dropped, indexed by [`DropReason`].
+    pub dropped: [u64; DropReason::COUNT],
     pub rows: [LatencyRow; MAX_LATENCY_ROWS],
 }
 
@@ -205,9 +297,83 @@ impl LatencySnapshot {
     pub fn rows(&self) -> &[LatencyRow] {
         &self.rows[..(self.n_rows as usize).min(MAX_LATENCY_ROWS)]
     }
+
+    /// The row named `name`, if the snapshot has it.
+    pub fn row(&self, name: &str) -> Option<&LatencyRow> {
+        self.rows().iter().find(|r| name_str(&r.name) == name)
+    }
 }
 
-/// Formats snapshots as the table `russ latency` prints (milliseconds).
+/// Where the captured frames ended, summed over the newest snapshot of each process.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct FrameAccount {
+    pub captured: u64,
+    /// First command within the budget (the controller's end-to-end row less its misses).
+    pub commanded: u64,
+    /// First command after the budget (the end-to-end row's misses).
+    pub late: u64,
+    /// `(process, reason, frames)` for every non-zero drop count.
+    pub dropped: Vec<(String, DropReason, u64)>,
+}
+
+impl FrameAccount {
+    /// Adds up `snapshots` (one per process; the end-to-end row is the controller's).
+    pub fn of(snapshots: &[LatencySnapshot]) -> FrameAccount {
+        let mut account = FrameAccount::default();
+        for snap in snapshots {
+            account.captured += snap.captured;
+            if let Some(e2e) = snap.row("end-to-end") {
+                account.commanded += e2e.count - e2e.misses.min(e2e.count);
+                account.late += e2e.misses.min(e2e.count);
+            }
+            for reason in DropReason::ALL {
+                let frames = snap.dropped[reason as usize];
+                if frames > 0 {
+                    account
+                        .dropped
+                        .push((name_str(&snap.process).to_string(), reason, frames));
+                }
+            }
+        }
+        account
+    }
+
+    pub fn dropped_total(&self) -> u64 {
+        self.dropped.iter().map(|d| d.2).sum()
+    }
+
+    /// Captured frames not (yet) in any of the three counts: in flight between stages, or
+    /// counted by a process whose snapshot is not among those added up.
+    pub fn in_flight(&self) -> i64 {
+        self.captured as i64 - (self.commanded + self.late + self.dropped_total()) as i64
+    }
+
+    /// One line: `captured N = commanded A + late B + dropped C (stage reason n, ...) + in
+    /// flight D`.
+    pub fn line(&self) -> String {
+        let reasons: Vec<String> = self
+            .dropped
+            .iter()
+            .map(|(process, reason, n)| format!("{process} {} {n}", reason.name()))
+            .collect();
+        format!(
+            "frames: captured {} = commanded {} + late {} + dropped {}{} + in flight {}",
+            self.captured,
+            self.commanded,
+            self.late,
+            self.dropped_total(),
+            if reasons.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", reasons.join(", "))
+            },
+            self.in_flight()
+        )
+    }
+}
+
+/// Formats snapshots as the table `russ latency` prints (milliseconds), with the frame account
+/// when the grabber's snapshot is among them.
 pub fn format_table(snapshots: &[LatencySnapshot]) -> String {
     use std::fmt::Write;
     let ms = |ns: u64| ns as f64 / 1e6;
@@ -233,6 +399,10 @@ pub fn format_table(snapshots: &[LatencySnapshot]) -> String {
                 row.misses
             );
         }
+    }
+    // The account needs the grabber's count; one process's own table has no such line.
+    if snapshots.iter().any(|s| s.captured > 0) {
+        let _ = writeln!(out, "{}", FrameAccount::of(snapshots).line());
     }
     out
 }
@@ -297,6 +467,53 @@ mod tests {
         rec.record_stage(Stage::Estimator, &t);
         assert_eq!(rec.snapshot("x", 0, 0).n_rows, 0);
         assert_eq!(rec.record_trace(&t, 10), None);
+    }
+
+    #[test]
+    fn every_frame_is_commanded_late_or_dropped_in_the_account() {
+        let mut grabber = LatencyRecorder::new(DEFAULT_BUDGET_NS);
+        for _ in 0..10 {
+            grabber.count_captured();
+        }
+        let mut segmenter = LatencyRecorder::new(DEFAULT_BUDGET_NS);
+        segmenter.count_dropped(DropReason::Superseded, 2);
+        let mut controller = LatencyRecorder::new(DEFAULT_BUDGET_NS);
+        controller.count_dropped(DropReason::NoTarget, 1);
+        for e2e_ms in [10, 20, 30, 40, 50, 12] {
+            let t = trace_with(&[(Stage::Segmenter, 1, 5)]);
+            controller.record_trace(&t, t.capture_ns + e2e_ms * 1_000_000);
+        }
+        let account = FrameAccount::of(&[
+            grabber.snapshot("grabber", 1, 0),
+            segmenter.snapshot("segmenter", 2, 0),
+            controller.snapshot("controller", 3, 0),
+        ]);
+        assert_eq!(
+            (account.captured, account.commanded, account.late),
+            (10, 4, 2)
+        );
+        assert_eq!(account.dropped_total(), 3);
+        assert_eq!(account.in_flight(), 1);
+        assert_eq!(
+            account.line(),
+            "frames: captured 10 = commanded 4 + late 2 + dropped 3 (segmenter superseded 2, \
+             controller no target 1) + in flight 1"
+        );
+    }
+
+    #[test]
+    fn sequence_gaps_count_missing_frames_and_restart_with_the_source() {
+        let mut gaps = SequenceGaps::default();
+        assert_eq!(
+            gaps.missing_before(3),
+            3,
+            "0, 1 and 2 came before this stage"
+        );
+        assert_eq!(gaps.missing_before(4), 0);
+        assert_eq!(gaps.missing_before(7), 2);
+        assert_eq!(gaps.missing_before(7), 0, "a repeat misses nothing");
+        assert_eq!(gaps.missing_before(0), 0, "a restarted source begins again");
+        assert_eq!(gaps.missing_before(2), 1);
     }
 
     #[test]

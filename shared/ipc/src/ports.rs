@@ -257,15 +257,6 @@ impl Ipc {
         self.slice_subscriber(shape, C::CAPACITY.subscriber_buffer)
     }
 
-    /// A subscriber that only ever holds the newest sample (buffer 1): for readers that must
-    /// never block or fall behind, such as the controller reading masks.
-    pub fn latest<C: SliceChannel>(
-        &self,
-        shape: Shape,
-    ) -> Result<SliceSubscriber<C>, ChannelOpenError> {
-        self.slice_subscriber(shape, 1)
-    }
-
     fn slice_subscriber<C: SliceChannel>(
         &self,
         shape: Shape,

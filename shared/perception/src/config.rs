@@ -31,6 +31,11 @@ pub struct ModelsSection {
     /// How the segmenter picks the target vessel among the predicted components. Default
     /// `attention`.
     pub target: TargetRule,
+    /// Intra-op threads of the estimator process's ONNX Runtime pool. Unset (default):
+    /// `runtime.intra_threads`. Part of the CPU plan (`docs/ARCHITECTURE.md`, CPU plan).
+    pub estimator_threads: Option<usize>,
+    /// Intra-op threads of the segmenter process's pool. Unset (default): `runtime.intra_threads`.
+    pub segmenter_threads: Option<usize>,
 }
 
 /// Where the estimator's attention maps come from.
@@ -132,6 +137,8 @@ impl Validate for HeuristicParams {
 
 /// Longest accepted `attention_wait_ms`: beyond a frame period the wait only adds latency.
 const MAX_ATTENTION_WAIT_MS: u64 = 100;
+/// Largest per-process thread count accepted: more than any machine this runs on has cores.
+const MAX_PROCESS_THREADS: usize = 256;
 
 impl ModelsSection {
     /// The manifest entry the segmenter loads: `segmenter_model` by name, else the manifest's
@@ -149,6 +156,23 @@ impl ModelsSection {
                 };
                 manifest.find(role, self.runtime.variant)
             }
+        }
+    }
+
+    /// The runtime settings of the estimator process (its own thread count).
+    pub fn estimator_runtime(&self) -> InferParams {
+        self.runtime_with(self.estimator_threads)
+    }
+
+    /// The runtime settings of the segmenter process (its own thread count).
+    pub fn segmenter_runtime(&self) -> InferParams {
+        self.runtime_with(self.segmenter_threads)
+    }
+
+    fn runtime_with(&self, threads: Option<usize>) -> InferParams {
+        InferParams {
+            intra_threads: threads.unwrap_or(self.runtime.intra_threads),
+            ..self.runtime.clone()
         }
     }
 
@@ -194,6 +218,14 @@ impl Validate for ModelsSection {
                 );
             }
         }
+        for (name, threads) in [
+            ("estimator_threads", self.estimator_threads),
+            ("segmenter_threads", self.segmenter_threads),
+        ] {
+            if let Some(n) = threads {
+                p.range(key(at, name), n, 1, MAX_PROCESS_THREADS);
+            }
+        }
         p.range(
             key(at, "attention_wait_ms"),
             self.attention_wait_ms,
@@ -215,6 +247,8 @@ impl Default for ModelsSection {
             segmenter_model: None,
             attention_wait_ms: 10,
             target: TargetRule::default(),
+            estimator_threads: None,
+            segmenter_threads: None,
         }
     }
 }

@@ -237,7 +237,7 @@ fn load_model(
     models: &ModelsSection,
     sizes: EstimatorSizes,
 ) -> Result<ModelEstimator, EstimatorError> {
-    let params = &models.runtime;
+    let params = &models.estimator_runtime();
     let runtime = Runtime::init(params)?;
     let manifest = Manifest::load(&params.manifest)?;
     let model = Model::from_entry(&runtime, &manifest, models.estimator_entry(&manifest)?)?;

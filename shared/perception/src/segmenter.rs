@@ -78,7 +78,7 @@ impl Segmenter {
     /// Loads the model the config names (see `models.segmenter`, `models.segmenter_model`),
     /// checks it against the config's sizes and warms it up.
     pub fn from_config(models: &ModelsSection, sizes: &Sizes) -> Result<Self, SegmenterError> {
-        let params = &models.runtime;
+        let params = &models.segmenter_runtime();
         let runtime = Runtime::init(params)?;
         let manifest = Manifest::load(&params.manifest)?;
         let model = Model::from_entry(&runtime, &manifest, models.segmenter_entry(&manifest)?)?;

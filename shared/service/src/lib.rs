@@ -260,6 +260,10 @@ impl Context {
         if let Some(cpu) = common.services.get(name).and_then(|s| s.cpu) {
             pin_current_thread(name, cpu);
         }
+        // Before any thread exists, so that every thread the service starts inherits it.
+        if let Some(nice) = common.services.get(name).and_then(|s| s.nice) {
+            set_nice(name, nice);
+        }
         // `RUSS_DOMAIN` wins over the file so tests and parallel systems can share a config.
         let domain = match std::env::var("RUSS_DOMAIN") {
             Ok(d) => Domain::new(&d)?,
@@ -354,6 +358,21 @@ pub fn keep_off_cpu(what: &str, cpu: usize) -> bool {
         };
     if !ok {
         tracing::warn!("cannot keep the {what} off CPU {cpu} on this machine");
+    }
+    ok
+}
+
+/// Sets the calling thread's nice value, warning (not failing) when it is refused: a lower
+/// value needs CAP_SYS_NICE, and the service still runs without it.
+pub fn set_nice(what: &str, nice: i32) -> bool {
+    // SAFETY: setpriority has no memory preconditions; on Linux PRIO_PROCESS with who = 0 sets
+    // the calling thread, which threads created after it inherit.
+    let ok = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } == 0;
+    if !ok {
+        tracing::warn!(
+            "cannot set the {what}'s nice value to {nice}: {}; running at the default",
+            std::io::Error::last_os_error()
+        );
     }
     ok
 }

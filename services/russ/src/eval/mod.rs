@@ -114,6 +114,10 @@ pub struct SegArgs {
     /// Score every K-th frame (the estimator replay still runs every frame).
     #[arg(long, default_value_t = 1)]
     pub frame_stride: usize,
+    /// Segment each frame with the estimated attention of this many frames earlier: 1 is the
+    /// live segmenter taking the newest map without waiting (`models.attention_wait_ms = 0`).
+    #[arg(long, default_value_t = 0)]
+    pub attention_lag_frames: usize,
     /// Base seed of the pseudo heatmaps (each sample's seed is derived from it and the sample).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -323,7 +327,7 @@ fn eval_sim_seg(
     let mut union = vec![0u8; n];
     let mut learned = models.learned_estimator()?;
     let mut heuristic = models.heuristic_estimator()?;
-    let mut replay = Replay::new(models)?;
+    let mut replay = Replay::new(models, args.attention_lag_frames)?;
     let started = Instant::now();
     for (volunteer, sweep_index) in held_out.sweeps {
         let sweep = index.load(volunteer, sweep_index, side)?;
@@ -509,7 +513,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
     let mut pair: Option<SegmenterPair> = None;
     let mut learned = models.learned_estimator()?;
     let mut heuristic = models.heuristic_estimator()?;
-    let mut replay = Replay::new(&models)?;
+    let mut replay = Replay::new(&models, 0)?;
     let mut heatmap = vec![0.0f32; side * side];
     let mut scratch = Vec::new();
     let mut stats: BTreeMap<Source, FollowStats> = BTreeMap::new();

@@ -264,7 +264,12 @@ pub fn gaze_heatmap(
 /// Replays recording `r` of `sweep` through time as the live system does: for each frame `t`
 /// the gaze heatmap of `t` and the newest earlier mask go into the history window, the
 /// estimator turns the window into attention, the segmenter segments frame `t` with it and its
-/// mask is fed back. `on_frame(t, attention, mask)` sees every frame.
+/// mask is fed back. `on_frame(t, attention, mask)` sees every frame, with the attention the
+/// segmenter used.
+///
+/// With an attention lag of `k` frames the segmenter segments frame `t` with the attention of
+/// frame `t - k` (all zeros before that), as the live segmenter does when it takes the newest
+/// attention map without waiting for its own frame's (`models.attention_wait_ms = 0`).
 pub struct Replay {
     /// An empty assembler, copied at the start of every recording.
     empty: WindowAssembler,
@@ -272,22 +277,27 @@ pub struct Replay {
     window: Vec<f32>,
     gaze: Vec<f32>,
     gaze_scratch: Vec<f32>,
-    attention: Vec<f32>,
+    /// The attention of the last `lag + 1` frames, frame `t` at `t % (lag + 1)`.
+    attention: Vec<Vec<f32>>,
+    /// All zeros: the attention before the first lagged map exists.
+    no_attention: Vec<f32>,
     mask: Vec<u8>,
     history_side: usize,
 }
 
 impl Replay {
-    pub fn new(models: &Models) -> Result<Self, EvalError> {
+    pub fn new(models: &Models, attention_lag_frames: usize) -> Result<Self, EvalError> {
         let assembler = models.window_assembler()?;
         let s = models.estimator_sizes;
+        let map_len = models.seg_side * models.seg_side;
         Ok(Replay {
             window: vec![0.0; assembler.window_len()],
             empty: assembler.clone(),
             assembler,
             gaze: vec![0.0; s.side * s.side],
             gaze_scratch: Vec::new(),
-            attention: vec![0.0; models.seg_side * models.seg_side],
+            attention: vec![vec![0.0; map_len]; attention_lag_frames + 1],
+            no_attention: vec![0.0; map_len],
             mask: vec![0; models.seg_side * models.seg_side],
             history_side: s.side,
         })
@@ -315,15 +325,21 @@ impl Replay {
             )?;
             self.assembler.add_heatmap(t as u64, &self.gaze)?;
             self.assembler.write_window(&mut self.window)?;
-            estimator.estimate(&self.window, &mut self.attention)?;
+            let ring = self.attention.len();
+            estimator.estimate(&self.window, &mut self.attention[t % ring])?;
+            let lag = ring - 1;
+            let attention = match t.checked_sub(lag) {
+                Some(source) => &self.attention[source % ring],
+                None => &self.no_attention,
+            };
             let frame = sweep
                 .frames
                 .slice(ndarray::s![t, .., ..])
                 .to_slice()
                 .expect("standard layout");
-            segmenter.segment(frame, spacing_mm, Some(&self.attention), &mut self.mask)?;
+            segmenter.segment(frame, spacing_mm, Some(attention), &mut self.mask)?;
             self.assembler.add_mask(t as u64, &self.mask)?;
-            on_frame(t, &self.attention, &self.mask);
+            on_frame(t, attention, &self.mask);
         }
         Ok(())
     }
