@@ -71,7 +71,8 @@ fn bench_pipeline_measures_the_running_system_and_writes_its_tables() {
     };
     let captured = count("captured");
     assert!(captured > 100, "{frames}");
-    assert!(count("commanded") > 0, "{frames}");
+    // In a debug build most frames miss the budget: late, but commanded from all the same.
+    assert!(count("commanded") + count("late") > 0, "{frames}");
     let by_reason: u64 = frames["dropped_by"]
         .as_object()
         .unwrap()
@@ -139,4 +140,65 @@ fn bench_transport_measures_every_transport_between_two_processes() {
         assert!(markdown.contains(row), "{row} missing:\n{markdown}");
     }
     assert!(markdown.contains("Machine: "), "{markdown}");
+}
+
+/// A short run of `russ bench all`: every benchmark with small bounds (lite models only), into
+/// one BENCHMARKS.md that holds each benchmark's section and the machine; the host measurement
+/// woke its thread on schedule about once a millisecond. No time is asserted.
+#[test]
+fn bench_all_runs_every_benchmark_into_one_report() {
+    let out = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let report = out.path().join("BENCHMARKS.md");
+    let mut cmd = Command::new(bin("russ"));
+    cmd.current_dir(&root)
+        .args([
+            "bench",
+            "all",
+            "--pipeline-seconds",
+            "10",
+            "--host-seconds",
+            "2",
+            "--transport-samples",
+            "10",
+            "--inference-variants",
+            "lite",
+            "--inference-max-seconds",
+            "2",
+        ])
+        .arg("--config")
+        .arg(root.join("config/sim.toml"))
+        .arg("--out")
+        .arg(out.path().join("results"))
+        .arg("--benchmarks")
+        .arg(&report)
+        .env_remove("RUSS_DOMAIN");
+    let mut bench = Peer::spawn(cmd);
+    let status = bench
+        .wait_exit(Duration::from_secs(600))
+        .expect("the benchmarks end");
+    assert!(status.success(), "russ bench all failed: {status}");
+    let markdown = std::fs::read_to_string(&report).unwrap();
+    for section in [
+        "## Host: real-time wake-up lateness",
+        "## Pipeline benchmark",
+        "| heuristic |",
+        "| model |",
+        "segmenter-lite",
+        "Machine: ",
+    ] {
+        assert!(markdown.contains(section), "no {section:?} in\n{markdown}");
+    }
+    let host: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("results/host.json")).unwrap())
+            .unwrap();
+    let host = &host["host"];
+    let wakeups = host["wakeups"].as_u64().unwrap();
+    assert!((1000..=2000).contains(&wakeups), "{host}");
+    let (p50, p99, max) = (
+        host["p50_us"].as_f64().unwrap(),
+        host["p99_us"].as_f64().unwrap(),
+        host["max_us"].as_f64().unwrap(),
+    );
+    assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{host}");
 }

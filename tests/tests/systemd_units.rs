@@ -1,6 +1,6 @@
 //! The systemd units in `config/systemd/`: systemd itself (`systemd-analyze verify`, against
 //! units pointed at the built binaries) finds nothing to warn about, and each unit's restart
-//! policy and limits are the supervisor's for that service in `config/lab.toml`.
+//! policy, limits, CPU and nice value are the supervisor's for that service in `config/lab.toml`.
 
 use russ_config::RestartPolicy;
 use russ_system::SystemConfig;
@@ -105,6 +105,11 @@ fn each_unit_restarts_as_the_supervisor_would() {
         assert_eq!(
             unit("Service", "CPUAffinity"),
             spec.cpu.map(|c| c.to_string()),
+            "{name}"
+        );
+        assert_eq!(
+            unit("Service", "Nice"),
+            spec.nice.map(|n| n.to_string()),
             "{name}"
         );
     }

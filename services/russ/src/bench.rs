@@ -1,6 +1,6 @@
-//! `russ bench`: `transport` (one hop between two processes, [`transport`]), `inference` (the
-//! models, [`inference`]), `pipeline` (below) and `all` (each of them, bounded, into
-//! `BENCHMARKS.md`).
+//! `russ bench`: `host` (how late the machine wakes a real-time thread, [`host`]),
+//! `transport` (one hop between two processes, [`transport`]), `inference` (the models,
+//! [`inference`]), `pipeline` (below) and `all` (each of them, bounded, into `BENCHMARKS.md`).
 //!
 //! `russ bench pipeline`: the whole simulated system under `russ up` for a set time, in each
 //! estimator mode, scanning all the while (the scan is autostarted and started again whenever
@@ -14,6 +14,7 @@
 //! Each run gets a generated config in the output folder, its own iceoryx2 domain and UDP
 //! ports (as `russ experiment` does), so it neither disturbs nor is disturbed by another system.
 
+pub mod host;
 pub mod inference;
 pub mod transport;
 
@@ -46,6 +47,9 @@ pub enum BenchCmd {
     /// One provider and thread count of `russ bench inference` (started by it).
     #[command(hide = true)]
     InferenceRun(inference::RunArgs),
+    /// How late this machine wakes a SCHED_FIFO thread on a 1 ms schedule (the floor under
+    /// every 1 kHz figure).
+    Host(host::HostArgs),
     /// Every benchmark, bounded (about 20 minutes on 2 cores), into one BENCHMARKS.md.
     All(AllArgs),
 }
@@ -58,6 +62,19 @@ pub struct AllArgs {
     /// How long each estimator mode of the pipeline benchmark runs, s.
     #[arg(long, default_value_t = 330.0)]
     pub pipeline_seconds: f64,
+    /// How long the host measurement runs, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub host_seconds: f64,
+    /// Messages per transport case at 1 kHz (a tenth at 30 Hz).
+    #[arg(long, default_value_t = 300)]
+    pub transport_samples: usize,
+    /// Model variants of the inference benchmark.
+    #[arg(long, value_delimiter = ',', default_value = "lite,paper", value_parser = inference::parse_variant)]
+    pub inference_variants: Vec<russ_infer::Variant>,
+    /// Longest time one inference row may take, s (the paper models take seconds per run on
+    /// a CPU: a few runs each is all that fits).
+    #[arg(long, default_value_t = 12.0)]
+    pub inference_max_seconds: f64,
     /// Folder for every benchmark's own files.
     #[arg(long, default_value = "bench-results")]
     pub out: PathBuf,
@@ -231,6 +248,7 @@ pub fn run(cmd: BenchCmd) -> Result<(), crate::CliError> {
         BenchCmd::TransportSend(args) => transport::send(&args),
         BenchCmd::Inference(args) => inference::run(&args).map(|_| ()),
         BenchCmd::InferenceRun(args) => inference::run_one(&args),
+        BenchCmd::Host(args) => host::run(&args).map(|_| ()),
         BenchCmd::All(args) => run_all(&args),
     }
 }
@@ -239,21 +257,24 @@ pub fn run(cmd: BenchCmd) -> Result<(), crate::CliError> {
 /// near 20 minutes on 2 cores, then one BENCHMARKS.md made of their tables.
 fn run_all(args: &AllArgs) -> Result<(), crate::CliError> {
     let started = Instant::now();
+    host::run(&host::HostArgs {
+        seconds: args.host_seconds,
+        out: args.out.clone(),
+    })?;
     let transport = transport::TransportArgs {
-        samples: 300,
+        samples: args.transport_samples,
         sizes: None,
         out: args.out.clone(),
     };
     transport::run(&transport)?;
-    // The paper models take seconds per run on a CPU: a few runs each is all that fits.
     let inference = inference::InferenceArgs {
         config: args.config.clone(),
         runs: 200,
         warmup: 10,
         threads: vec![1, 2],
-        variants: vec![russ_infer::Variant::Lite, russ_infer::Variant::Paper],
+        variants: args.inference_variants.clone(),
         models: None,
-        max_seconds: 12.0,
+        max_seconds: args.inference_max_seconds,
         out: args.out.clone(),
     };
     inference::run(&inference)?;
@@ -265,17 +286,26 @@ fn run_all(args: &AllArgs) -> Result<(), crate::CliError> {
     };
     run_pipeline(&pipeline)?;
     let mut md = format!(
-        "# Benchmarks\n\nWritten by `russ bench all --config {} --pipeline-seconds {} --out {}` \
-         at {}, in {:.1} min. Each section below is one benchmark's own report \
-         (`{}/*.md`, with JSON beside it).\n",
+        "# Benchmarks\n\nWritten by `russ bench all --config {} --pipeline-seconds {} \
+         --host-seconds {} --transport-samples {} --inference-variants {} \
+         --inference-max-seconds {} --out {}` at {}, in {:.1} min. Each section below is one \
+         benchmark's own report (`{}/*.md`, with JSON beside it).\n",
         args.config.display(),
         args.pipeline_seconds,
+        args.host_seconds,
+        args.transport_samples,
+        args.inference_variants
+            .iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join(","),
+        args.inference_max_seconds,
         args.out.display(),
         humantime::format_rfc3339_seconds(std::time::SystemTime::now()),
         started.elapsed().as_secs_f64() / 60.0,
         args.out.display(),
     );
-    for name in ["pipeline.md", "inference.md", "transport.md"] {
+    for name in ["host.md", "pipeline.md", "inference.md", "transport.md"] {
         let path = args.out.join(name);
         let text =
             std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;

@@ -202,7 +202,7 @@ pub struct InferenceReport {
     pub not_measured: Option<String>,
 }
 
-fn parse_variant(s: &str) -> Result<Variant, String> {
+pub fn parse_variant(s: &str) -> Result<Variant, String> {
     match s {
         "lite" => Ok(Variant::Lite),
         "paper" => Ok(Variant::Paper),
