@@ -67,6 +67,22 @@ fn publisher_survives_a_killed_subscriber_and_feeds_its_replacement() {
 }
 
 #[test]
+fn a_second_publisher_of_a_single_publisher_channel_is_refused_by_name() {
+    let d = unique_domain("second-pub");
+    let publisher = peer(&["pub", &d, "256", "256", "0"]);
+    publisher.expect_line(WAIT, "sent", |l| l.starts_with("sent "));
+    let mut second = peer(&["pub", &d, "256", "256", "0"]);
+    let line = second.expect_line(WAIT, "publisher refused", |l| l.starts_with("stderr:"));
+    assert!(
+        line.contains("russ/frame") && line.contains("another process already publishes it"),
+        "{line}"
+    );
+    assert_eq!(second.wait_exit(WAIT).and_then(|s| s.code()), Some(2));
+    drop(publisher);
+    cleanup(&d);
+}
+
+#[test]
 fn a_size_mismatch_is_a_clear_error_at_open() {
     let d = unique_domain("shape");
     let publisher = peer(&["pub", &d, "256", "256", "0"]);

@@ -1,9 +1,11 @@
 //! The FRI link between real `russ-controller` and `russ-robot-sim` processes on loopback UDP:
-//! session start-up, force regulation on the phantom, and recovery from a stalled client.
+//! session start-up, force regulation on the phantom, recovery from a stalled client, a
+//! restarted robot and a restarted controller.
 //! Each test has its own ports and iceoryx2 domain.
 
+use russ_core::Trace;
 use russ_core::messages::LinkHealth;
-use russ_core::messages::{ProbeTruth, RobotState};
+use russ_core::messages::{ProbeTruth, RobotState, ScanRequest, TargetVessel, VesselMaskHeader};
 use russ_ipc::{Domain, Ipc, ValueSubscriber, channels};
 use russ_robot::control::ScanPhase;
 use russ_robot::fri::{FRI_MAX_MESSAGE_BYTES, FriBuffer, MonitoringMessage, SessionState};
@@ -76,6 +78,22 @@ fn wait_for_state(
         std::thread::sleep(Duration::from_millis(5));
     }
     panic!("no robot state with {what} within {timeout:?}; last: {last:?}");
+}
+
+/// Stops robot-sim and reads, from its closing summary, the largest command step it received
+/// as a fraction of the joint velocity limit per cycle; a safety stop fails the test.
+fn largest_command_step(robot_sim: &Peer) -> f64 {
+    robot_sim.signal(libc::SIGTERM);
+    let summary = robot_sim.expect_line(Duration::from_secs(5), "summary", |l| {
+        l.contains("max command step") || l.contains("SAFETY STOP")
+    });
+    assert!(!summary.contains("SAFETY STOP"), "{summary}");
+    summary
+        .split(" = ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no step ratio in {summary:?}"))
 }
 
 fn phase(state: &RobotState) -> Option<ScanPhase> {
@@ -180,25 +198,13 @@ fn a_stalled_controller_loses_the_session_and_recovers_without_a_command_jump() 
     });
     assert!(state.lost_packets > 50, "lost {}", state.lost_packets);
 
-    rig.robot_sim.signal(libc::SIGTERM);
-    let summary = rig
-        .robot_sim
-        .expect_line(Duration::from_secs(5), "summary", |l| {
-            l.contains("max command step") || l.contains("SAFETY STOP")
-        });
-    assert!(!summary.contains("SAFETY STOP"), "{summary}");
-    let ratio: f64 = summary
-        .split(" = ")
-        .nth(1)
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no step ratio in {summary:?}"));
+    let ratio = largest_command_step(&rig.robot_sim);
     // The controller's guard allows 0.9 of the velocity limit per cycle.
     assert!(
         ratio <= 0.9 + 1e-6,
         "largest command step {ratio} of the limit"
     );
-    assert!(ratio > 0.0, "{summary}");
+    assert!(ratio > 0.0);
     assert!(rig.robot_sim.wait_exit(Duration::from_secs(5)).is_some());
 }
 
@@ -319,4 +325,141 @@ fn a_stranger_ahead_of_the_robot_cannot_take_over_the_link() {
         "{sent} spoofed datagrams; controller link conditions: {}",
         counts.summary()
     );
+}
+
+/// Publishes a mask with a centred target, captured now, about every 30 ms until dropped: the
+/// vision a scan needs to advance.
+struct CentredMasks {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl CentredMasks {
+    fn start(domain: &str) -> CentredMasks {
+        use std::sync::atomic::Ordering;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = std::sync::Arc::clone(&stop);
+        let domain = domain.to_string();
+        let thread = std::thread::spawn(move || {
+            let ipc = Ipc::open("mask-feeder", &Domain::new(&domain).unwrap()).unwrap();
+            let masks = ipc
+                .publisher::<channels::Masks>(russ_ipc::Shape::image(128, 128))
+                .unwrap();
+            let mut seq = 0;
+            while !flag.load(Ordering::Relaxed) {
+                masks
+                    .publish(|header, mask| {
+                        mask.fill(0);
+                        *header = VesselMaskHeader {
+                            trace: Trace::new(seq, russ_core::monotonic_ns()),
+                            width: 128,
+                            height: 128,
+                            target: TargetVessel {
+                                found: 1,
+                                ..TargetVessel::default()
+                            },
+                            ..VesselMaskHeader::default()
+                        };
+                    })
+                    .unwrap();
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(30));
+            }
+        });
+        CentredMasks {
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for CentredMasks {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+#[test]
+fn a_scan_interrupted_by_a_controller_restart_resumes_where_it_was_without_a_jump() {
+    let run_dir = tempfile::tempdir().unwrap();
+    let (client, robot) = (free_udp_port(), free_udp_port());
+    let config = fri_link_config(
+        client,
+        robot,
+        "autostart_scan = false",
+        &format!(
+            "[system]\nrun_dir = {:?}",
+            run_dir.path().display().to_string()
+        ),
+    );
+    let domain = unique_domain("resume");
+    let robot_sim = spawn(&config, &domain, "russ-robot-sim");
+    let mut controller = spawn(&config, &domain, "russ-controller");
+    let _masks = CentredMasks::start(&domain);
+    let ipc = Ipc::open("robot-link-test", &Domain::new(&domain).unwrap()).unwrap();
+    let states = ipc
+        .value_subscriber::<channels::RobotStates>()
+        .expect("states");
+    let requests = ipc
+        .value_publisher::<channels::ScanRequests>()
+        .expect("requests");
+    wait_for_state(&states, Duration::from_secs(15), "COMMANDING_ACTIVE", |s| {
+        s.session_state == ACTIVE
+    });
+    let send = |kind| {
+        requests
+            .send(ScanRequest {
+                t_ns: russ_core::monotonic_ns(),
+                kind,
+            })
+            .unwrap()
+    };
+    send(ScanRequest::START);
+    let before = wait_for_state(&states, Duration::from_secs(20), "10 mm scanned", |s| {
+        phase(s) == Some(ScanPhase::Scan) && s.scanned_m > 0.010
+    });
+    controller.signal(libc::SIGKILL);
+    assert!(controller.wait_exit(Duration::from_secs(5)).is_some());
+    let controller = spawn(&config, &domain, "russ-controller");
+    controller.expect_line(Duration::from_secs(10), "the interrupted scan found", |l| {
+        l.contains("found a scan interrupted in phase scan")
+    });
+    wait_for_state(
+        &states,
+        Duration::from_secs(10),
+        "the new controller active",
+        |s| s.session_state == ACTIVE && phase(s) == Some(ScanPhase::Idle),
+    );
+    send(ScanRequest::RESUME);
+    let resumed = wait_for_state(&states, Duration::from_secs(20), "scanning again", |s| {
+        phase(s) == Some(ScanPhase::Scan)
+    });
+    eprintln!(
+        "interrupted at {:.1} mm, resumed at {:.1} mm",
+        before.scanned_m * 1e3,
+        resumed.scanned_m * 1e3
+    );
+    // The record is written every 100 ms while scanning (0.5 mm at 5 mm/s): the scan goes on
+    // from within that of where it was, not from 0.
+    assert!(
+        resumed.scanned_m >= before.scanned_m - 0.0015,
+        "resumed at {} m, interrupted at {} m",
+        resumed.scanned_m,
+        before.scanned_m
+    );
+    let later = wait_for_state(&states, Duration::from_secs(5), "advancing", |s| {
+        phase(s) == Some(ScanPhase::Scan) && s.scanned_m > resumed.scanned_m + 0.002
+    });
+    assert!(later.scanned_m > before.scanned_m);
+
+    let ratio = largest_command_step(&robot_sim);
+    assert!(
+        ratio <= 0.9 + 1e-6,
+        "largest command step {ratio} of the limit across the restart"
+    );
+    controller.signal(libc::SIGTERM);
+    Domain::new(&domain).unwrap().remove_leftover_files();
 }

@@ -34,6 +34,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
 
 pub mod rt_loop;
+pub mod scan_record;
 pub mod service;
 pub mod telemetry;
 
@@ -226,6 +227,9 @@ pub struct ControlCycle {
     /// The last fresh message ran the control law in COMMANDING_ACTIVE (a mask there is
     /// commanded at the next reply).
     commanding: bool,
+    /// How far the scan a previous controller left interrupted had advanced, m, until
+    /// [`ScanRequest::RESUME`] takes it.
+    resumable_m: Option<f64>,
     /// The joint positions of the last reply, what a hold repeats.
     last_command: Option<Joints>,
     /// The newest measured joints and external torques seen, for telemetry.
@@ -258,6 +262,7 @@ impl ControlCycle {
             mask: None,
             mask_unused: false,
             commanding: false,
+            resumable_m: None,
             last_command: None,
             last_measured: [0.0; 7],
             last_torque: [0.0; 7],
@@ -282,10 +287,13 @@ impl ControlCycle {
         self.mask_unused = mask.is_some();
     }
 
-    /// Applies a scan request ([`ScanRequest::START`] / [`ScanRequest::STOP`]).
+    /// Applies a scan request ([`ScanRequest::START`], [`ScanRequest::STOP`],
+    /// [`ScanRequest::RESUME`]).
     pub fn request(&mut self, kind: u8) {
         match kind {
             ScanRequest::START => {
+                // A new scan: the interrupted one is not resumed any more.
+                self.resumable_m = None;
                 // A finished scan can be started again.
                 if self.controller.phase() == ScanPhase::Done {
                     self.controller.reset();
@@ -293,8 +301,19 @@ impl ControlCycle {
                 self.controller.start();
             }
             ScanRequest::STOP => self.controller.stop(),
+            ScanRequest::RESUME => {
+                if let Some(scanned_m) = self.resumable_m.take() {
+                    self.controller.resume(scanned_m);
+                }
+            }
             _ => {}
         }
+    }
+
+    /// The scan a previous controller process left interrupted at `scanned_m`, for
+    /// [`ScanRequest::RESUME`].
+    pub fn set_resumable(&mut self, scanned_m: Option<f64>) {
+        self.resumable_m = scanned_m;
     }
 
     pub fn controller(&self) -> &Controller {
@@ -502,6 +521,7 @@ impl ControlCycle {
             probe_pose: Pose::from(&self.controller.kinematics().tip_pose(&measured)),
             force_z_n: self.controller.contact_force_n(),
             force_setpoint_n: self.controller.force_setpoint_n(),
+            scanned_m: self.controller.scanned_m(),
             vision_age_ns: self.mask.as_ref().map_or(u64::MAX, |m| {
                 received_ns.saturating_sub(m.vision.capture_ns)
             }),

@@ -130,6 +130,11 @@ impl RtLoop {
         })
     }
 
+    /// The scan a previous controller process left interrupted, for `ScanRequest::RESUME`.
+    pub fn set_resumable(&mut self, scanned_m: Option<f64>) {
+        self.cycle.set_resumable(scanned_m);
+    }
+
     /// SCHED_FIFO and locked memory for the calling thread, as `[robot.controller] realtime`
     /// says; call on the loop's thread before [`RtLoop::run`].
     pub fn enter_realtime(&self) -> Result<String, RealtimeRefused> {

@@ -4,6 +4,7 @@
 
 use crate::Telemetry;
 use crate::rt_loop::{LoopShared, RtLoop, RtLoopOpenError};
+use crate::scan_record::ScanRecorder;
 use crate::telemetry::TelemetryThread;
 use crossbeam_channel::Receiver;
 use russ_core::latency::LatencyRecorder;
@@ -60,7 +61,35 @@ impl Service for ControllerService {
             ScanRequest::NONE
         };
         let shared = Arc::new(LoopShared::new(ctx.shutdown_flag(), request));
-        let telemetry = TelemetryThread::open(&ctx.ipc, &ctx.common, &robot, monotonic_ns())?;
+        let recorder = ScanRecorder::new(
+            std::path::Path::new(&ctx.common.system.run_dir),
+            ctx.domain.name(),
+        );
+        let resumable = match recorder.read() {
+            Ok(Some(record)) if record.interrupted() => {
+                tracing::info!(
+                    "found a scan interrupted in phase {} at {:.1} mm ({}): `russ scan resume` \
+                     goes on from there, from the probe's measured pose",
+                    record.phase,
+                    record.scanned_m * 1e3,
+                    recorder.path().display()
+                );
+                Some(record.scanned_m)
+            }
+            Ok(_) => None,
+            Err(e) => {
+                tracing::warn!("no scan to resume: {e}");
+                None
+            }
+        };
+        let telemetry = TelemetryThread::open(
+            &ctx.ipc,
+            &ctx.common,
+            &robot,
+            recorder,
+            resumable.is_some(),
+            monotonic_ns(),
+        )?;
         let (tx, rx) = crossbeam_channel::bounded(robot.controller.telemetry_queue_len);
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let cpu = ctx.cpu();
@@ -70,7 +99,8 @@ impl Service for ControllerService {
             .spawn(move || {
                 let opened = RtLoop::open(&robot)
                     .map_err(ControllerError::from)
-                    .and_then(|rt_loop| {
+                    .and_then(|mut rt_loop| {
+                        rt_loop.set_resumable(resumable);
                         if let Some(cpu) = cpu {
                             pin_current_thread("1 kHz thread", cpu);
                         }

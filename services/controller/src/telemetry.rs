@@ -4,15 +4,17 @@
 //! loop timing to record, link conditions to log and publish.
 
 use crate::rt_loop::LoopShared;
+use crate::scan_record::ScanRecorder;
 use crate::{LoopStats, MaskInput, Telemetry};
 use crossbeam_channel::Receiver;
 use russ_config::Common;
 use russ_core::latency::{DropReason, LatencyRecorder, format_table};
-use russ_core::messages::{LINK_CONDITION_SLOTS, LinkHealth};
+use russ_core::messages::{LINK_CONDITION_SLOTS, LinkHealth, ScanRequest};
 use russ_ipc::{
     ChannelOpenError, Ipc, Shape, SliceSubscriber, ValuePublisher, ValueSubscriber, channels,
 };
 use russ_robot::config::RobotSection;
+use russ_robot::control::ScanPhase;
 use russ_robot::link::LinkConditionCounts;
 use russ_service::Reporter;
 use std::sync::atomic::Ordering;
@@ -37,15 +39,22 @@ pub struct TelemetryThread {
     mask_errors: u64,
     /// The loop's drop counts already added to `latency`: superseded, not commanding.
     loop_drops_counted: [u64; 2],
+    /// The scan's progress on disk.
+    recorder: ScanRecorder,
+    /// A previous controller's interrupted scan waits for `russ scan resume`.
+    resumable: bool,
     next_report_ns: u64,
 }
 
 impl TelemetryThread {
-    /// Opens the thread's ports on the process's node.
+    /// Opens the thread's ports on the process's node; `resumable` says whether the loop holds
+    /// an interrupted scan to resume.
     pub fn open(
         ipc: &Ipc,
         common: &Common,
         robot: &RobotSection,
+        recorder: ScanRecorder,
+        resumable: bool,
         now_ns: u64,
     ) -> Result<Self, ChannelOpenError> {
         let size = common.sizes.segmenter_size;
@@ -65,6 +74,8 @@ impl TelemetryThread {
             publish_errors: 0,
             mask_errors: 0,
             loop_drops_counted: [0; 2],
+            recorder,
+            resumable,
             next_report_ns: now_ns + REPORT_PERIOD_NS,
         })
     }
@@ -90,7 +101,7 @@ impl TelemetryThread {
         }
         self.count_loop_drops(shared);
         match self.requests.receive() {
-            Ok(Some(request)) => shared.scan_request.store(request.kind, Ordering::Relaxed),
+            Ok(Some(request)) => self.forward(shared, request.kind),
             Ok(None) => {}
             Err(e) => self.reporter.warn("scan request", e),
         }
@@ -111,6 +122,23 @@ impl TelemetryThread {
             });
             self.next_report_ns = now_ns + REPORT_PERIOD_NS;
         }
+    }
+
+    /// Hands a scan request to the loop; a resume with nothing to resume is refused here, so
+    /// that the log says why nothing happens.
+    fn forward(&mut self, shared: &LoopShared, kind: u8) {
+        match kind {
+            ScanRequest::RESUME if !self.resumable => {
+                tracing::warn!(
+                    "scan resume: no interrupted scan to resume ({} holds none)",
+                    self.recorder.path().display()
+                );
+                return;
+            }
+            ScanRequest::RESUME | ScanRequest::START => self.resumable = false,
+            _ => {}
+        }
+        shared.scan_request.store(kind, Ordering::Relaxed);
     }
 
     /// Puts `mask` in the loop's slot, counting each frame that ends here: a mask without a
@@ -158,6 +186,12 @@ impl TelemetryThread {
                 Telemetry::State(state) => {
                     if self.states.send(state).is_err() {
                         self.publish_errors += 1;
+                    }
+                    // A fresh controller is idle: that says nothing about an earlier scan.
+                    if state.scan_state != ScanPhase::Idle.code()
+                        && let Err(e) = self.recorder.note(&state, state.t_ns)
+                    {
+                        self.reporter.warn("scan record", e);
                     }
                 }
                 Telemetry::Cycle {

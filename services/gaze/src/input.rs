@@ -2,6 +2,7 @@
 //! [`GazeIngest`] path (checks, clock alignment, screen mapping), so simulated, live and replayed
 //! gaze are judged and counted alike.
 
+use nix::sys::socket::{ControlMessageOwned, MsgFlags, recvmsg, setsockopt, sockopt};
 use russ_core::messages::{MAX_VESSELS, SimTruthHeader};
 use russ_gaze::{
     FrameGeometry, GazeIngest, GazePoint, OperatorModel, OperatorParams, OperatorTruth,
@@ -9,8 +10,9 @@ use russ_gaze::{
     datagram::MAX_DATAGRAM_LEN,
 };
 use std::fs::File;
-use std::io::{BufReader, ErrorKind};
+use std::io::{BufReader, ErrorKind, IoSliceMut};
 use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::AsRawFd;
 use std::path::Path;
 
 /// Why a source could not start.
@@ -33,14 +35,24 @@ pub enum InputError {
 }
 
 /// Gaze datagrams from a tracker bridge, read without blocking.
+///
+/// The kernel drops datagrams that arrive while the socket's receive buffer is full (a flood,
+/// or the service held up); those never reach [`GazeIngest`], whose sequence-gap count cannot
+/// tell them from loss on the way when several senders share the port. `SO_RXQ_OVFL` makes the
+/// kernel hand its own drop count to every receive, so [`UdpInput::kernel_drops`] is exact.
 #[derive(Debug)]
 pub struct UdpInput {
     socket: UdpSocket,
     /// One byte more than the largest valid datagram, so an oversized one is seen as such
     /// (the kernel truncates a datagram to the buffer).
     buffer: [u8; MAX_DATAGRAM_LEN + 1],
+    /// Room for the kernel's drop count beside each datagram, made once.
+    control: Vec<u8>,
     /// Socket errors other than "nothing to read".
     pub socket_errors: u64,
+    /// Datagrams the kernel dropped for a full receive buffer since the socket was bound (as of
+    /// the last datagram read).
+    pub kernel_drops: u64,
 }
 
 /// A refused datagram or a socket error, for the caller's rate-limited log.
@@ -64,13 +76,16 @@ impl UdpInput {
         let bind = |addr| -> std::io::Result<UdpSocket> {
             let socket = UdpSocket::bind(addr)?;
             socket.set_nonblocking(true)?;
+            setsockopt(&socket, sockopt::RxqOvfl, &1).map_err(std::io::Error::from)?;
             Ok(socket)
         };
         let socket = bind(addr).map_err(|source| InputError::Bind { addr, source })?;
         Ok(Self {
             socket,
             buffer: [0; MAX_DATAGRAM_LEN + 1],
+            control: nix::cmsg_space!(u32),
             socket_errors: 0,
+            kernel_drops: 0,
         })
     }
 
@@ -89,7 +104,7 @@ impl UdpInput {
         mut problem: impl FnMut(UdpProblem),
     ) {
         loop {
-            match self.socket.recv(&mut self.buffer) {
+            match self.receive() {
                 Ok(len) => {
                     if let Err(e) = ingest.ingest_datagram(&self.buffer[..len], now_ns(), points) {
                         problem(UdpProblem::Datagram(e));
@@ -105,6 +120,28 @@ impl UdpInput {
                 }
             }
         }
+    }
+}
+
+impl UdpInput {
+    /// One datagram into the buffer; its length. Takes the kernel's drop count along.
+    fn receive(&mut self) -> std::io::Result<usize> {
+        let mut iov = [IoSliceMut::new(&mut self.buffer)];
+        let message = recvmsg::<()>(
+            self.socket.as_raw_fd(),
+            &mut iov,
+            Some(&mut self.control),
+            MsgFlags::MSG_DONTWAIT,
+        )
+        .map_err(std::io::Error::from)?;
+        if let Ok(cmsgs) = message.cmsgs() {
+            for cmsg in cmsgs {
+                if let ControlMessageOwned::RxqOvfl(drops) = cmsg {
+                    self.kernel_drops = u64::from(drops);
+                }
+            }
+        }
+        Ok(message.bytes)
     }
 }
 
@@ -372,5 +409,42 @@ mod tests {
         assert_eq!(problems.len(), 1);
         assert!(problems[0].contains("shorter than"), "{problems:?}");
         assert_eq!(ingest.counters().datagrams_bad_length, 1);
+    }
+
+    #[test]
+    fn datagrams_the_kernel_dropped_for_a_full_buffer_are_counted_exactly() {
+        let mut udp = UdpInput::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+        // The smallest receive buffer Linux allows: a few datagrams fill it.
+        setsockopt(&udp.socket, sockopt::RcvBuf, &1).unwrap();
+        let target = udp.local_addr().unwrap();
+        let sender = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let now = russ_core::monotonic_ns() as i64;
+        let send = |seq: u64| {
+            let mut datagram = Vec::new();
+            let sample = TrackerSample::gaze(now + seq as i64 * 1000, [0.5, 0.5]);
+            russ_gaze::encode(seq as u32, &[sample], &mut datagram).unwrap();
+            sender.send_to(&datagram, target).unwrap();
+        };
+        let (mut ingest, mut points) = (ingest(), Vec::new());
+        let mut poll = |udp: &mut UdpInput| {
+            udp.poll(
+                &mut ingest,
+                || russ_core::monotonic_ns() as i64,
+                &mut points,
+                |p| panic!("{p}"),
+            );
+        };
+        let flood = 300u64;
+        for seq in 0..flood {
+            send(seq);
+        }
+        poll(&mut udp);
+        // The kernel gives its count with the datagrams queued after the drops: the next one.
+        send(flood);
+        poll(&mut udp);
+        let accepted = ingest.counters().datagrams_accepted;
+        assert!(udp.kernel_drops > 0, "nothing dropped: buffer not full?");
+        // On loopback nothing is lost on the way: what was not read, the kernel dropped.
+        assert_eq!(accepted + udp.kernel_drops, flood + 1);
     }
 }

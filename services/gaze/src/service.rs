@@ -200,6 +200,7 @@ impl GazeService {
                 reporter.warn("gaze datagram", p)
             });
             self.stats.socket_errors = udp.socket_errors;
+            self.stats.kernel_drops = udp.kernel_drops;
         }
     }
 

@@ -15,6 +15,8 @@ pub struct GazeStats {
     pub heatmaps_with_gaze: u64,
     /// UDP socket errors.
     pub socket_errors: u64,
+    /// Datagrams the kernel dropped for a full receive buffer (`SO_RXQ_OVFL`).
+    pub kernel_drops: u64,
     /// Replay lines that could not be parsed.
     pub replay_bad_lines: u64,
     /// Frames (sim) whose simulator truth had not arrived; the newest older truth was used.
@@ -27,7 +29,7 @@ impl fmt::Display for GazeStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let i = &self.ingest;
         let b = &self.binning;
-        let fields: [(&str, u64); 32] = [
+        let fields: [(&str, u64); 33] = [
             ("heatmaps", self.heatmaps),
             ("heatmaps_with_gaze", self.heatmaps_with_gaze),
             ("datagrams_accepted", i.datagrams_accepted),
@@ -55,6 +57,7 @@ impl fmt::Display for GazeStats {
             ("points_overflowed", b.overflowed),
             ("frames_out_of_order", b.frames_out_of_order),
             ("socket_errors", self.socket_errors),
+            ("kernel_drops", self.kernel_drops),
             ("replay_bad_lines", self.replay_bad_lines),
             ("truth_late", self.truth_late),
             ("channel_errors", self.channel_errors),

@@ -310,6 +310,7 @@ fn run_all(args: &AllArgs) -> Result<(), crate::CliError> {
         let text =
             std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         // One level down: each report's title becomes a section of this file.
+        md.push('\n');
         for line in text.lines() {
             if line.starts_with('#') {
                 md.push('#');

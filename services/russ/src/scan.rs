@@ -1,4 +1,4 @@
-//! `russ scan start|stop|status`: drive the controller's scan state machine and show the
+//! `russ scan start|stop|resume|status`: drive the controller's scan state machine and show the
 //! robot's state, over the `ScanRequests` and `RobotStates` channels.
 
 use russ_core::messages::{RobotState, ScanRequest};
@@ -27,6 +27,9 @@ pub enum ScanAction {
     Start,
     /// Stop the scan: retract from any phase.
     Stop,
+    /// Resume the scan a restarted controller found interrupted: approach and contact from
+    /// the probe's measured pose, then advance from where the scan was.
+    Resume,
     /// The controller's newest robot state.
     Status,
 }
@@ -36,6 +39,7 @@ pub fn run(args: &ScanArgs, domain: &Domain) -> Result<(), crate::CliError> {
     match args.action {
         ScanAction::Start => request(&ipc, ScanRequest::START, args.wait_ms, domain),
         ScanAction::Stop => request(&ipc, ScanRequest::STOP, args.wait_ms, domain),
+        ScanAction::Resume => request(&ipc, ScanRequest::RESUME, args.wait_ms, domain),
         ScanAction::Status => {
             let states = ipc.value_subscriber::<channels::RobotStates>()?;
             let deadline = Instant::now() + Duration::from_millis(args.wait_ms);
@@ -75,13 +79,15 @@ fn request(ipc: &Ipc, kind: u8, wait_ms: u64, domain: &Domain) -> Result<(), cra
         .into());
     }
     let took_effect = |phase: ScanPhase| match kind {
-        ScanRequest::START => !matches!(phase, ScanPhase::Idle | ScanPhase::Done),
+        ScanRequest::START | ScanRequest::RESUME => {
+            !matches!(phase, ScanPhase::Idle | ScanPhase::Done)
+        }
         _ => matches!(phase, ScanPhase::Retract | ScanPhase::Done),
     };
-    let what = if kind == ScanRequest::START {
-        "start"
-    } else {
-        "stop"
+    let what = match kind {
+        ScanRequest::START => "start",
+        ScanRequest::RESUME => "resume",
+        _ => "stop",
     };
     let deadline = Instant::now() + Duration::from_millis(wait_ms);
     while Instant::now() < deadline {
@@ -95,10 +101,15 @@ fn request(ipc: &Ipc, kind: u8, wait_ms: u64, domain: &Domain) -> Result<(), cra
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    Err(
-        format!("scan {what} sent, but the controller's state did not change within {wait_ms} ms")
-            .into(),
+    Err(format!(
+        "scan {what} sent, but the controller's state did not change within {wait_ms} ms{}",
+        if kind == ScanRequest::RESUME {
+            " (the controller's log says whether it has an interrupted scan)"
+        } else {
+            ""
+        }
     )
+    .into())
 }
 
 /// The state as the lines `russ scan status` prints.
@@ -114,6 +125,7 @@ pub fn format_state(state: &RobotState, now_ns: u64) -> String {
         "scan phase     {phase}\n\
          session        {:?} (quality {:?}, safety {:?})\n\
          force z        {:.2} N (set point {:.2} N)\n\
+         scanned        {:.1} mm\n\
          probe tip      [{:.4}, {:.4}, {:.4}] m (base frame)\n\
          vision         {vision}\n\
          lost packets   {}\n\
@@ -124,6 +136,7 @@ pub fn format_state(state: &RobotState, now_ns: u64) -> String {
         SafetyState::from_wire(i32::from(state.safety_state)),
         state.force_z_n,
         state.force_setpoint_n,
+        state.scanned_m * 1e3,
         x,
         y,
         z,

@@ -1,9 +1,10 @@
 //! The segmenter as a [`Service`].
 //!
 //! Each frame waits at most `models.attention_wait_ms` for the attention map of the same frame
-//! (the estimator works on the gaze of that frame, so its map usually arrives a few ms after
-//! the frame); past that the newest map it has is used and the mask is marked
-//! `stale_attention`, and with none at all an all-zero map (every vessel). The wait never
+//! (the estimator works on the gaze of that frame, so its map arrives some ms after the frame);
+//! past that the newest map it has is used and the mask is marked `stale_attention`, and with
+//! none at all an all-zero map (every vessel). With a wait of 0 (the default) the estimator is
+//! off the critical path: every frame takes the newest map, usually the previous frame's. The wait never
 //! stalls the loop longer than that. Only a matching map's stage stamps are merged into the
 //! mask's trace: a stale map's stamps belong to another frame.
 
@@ -69,8 +70,13 @@ impl Service for SegmenterService {
             .publisher::<channels::Masks>(Shape::image(seg, seg))?;
         let segmenter = Segmenter::from_config(&config.models, sizes)?;
         let wait_ms = config.models.attention_wait_ms;
+        let waiting = if wait_ms == 0 {
+            "taking the newest attention map without waiting".to_string()
+        } else {
+            format!("waiting up to {wait_ms} ms for the frame's attention map")
+        };
         tracing::info!(
-            "running {} on {frame_w}x{frame_h} frames at {seg}x{seg}, waiting up to {wait_ms} ms for attention",
+            "running {} on {frame_w}x{frame_h} frames at {seg}x{seg}, {waiting}",
             segmenter.describe(),
         );
         Ok(SegmenterService {
@@ -151,14 +157,17 @@ impl Service for SegmenterService {
                 self.latency.record_stage(Stage::Segmenter, &trace);
                 if !fresh {
                     self.counters.stale_attention += 1;
-                    let c = &self.counters;
-                    self.reporter.warn(
-                        "stale attention",
-                        format_args!(
-                            "{} masks, {} with stale attention, {} frames skipped (behind)",
-                            c.masks, c.stale_attention, c.skipped_frames
-                        ),
-                    );
+                    // Without a wait the newest map is the previous frame's by design.
+                    if self.attention_wait_ns > 0 {
+                        let c = &self.counters;
+                        self.reporter.warn(
+                            "stale attention",
+                            format_args!(
+                                "{} masks, {} with stale attention, {} frames skipped (behind)",
+                                c.masks, c.stale_attention, c.skipped_frames
+                            ),
+                        );
+                    }
                 }
             }
             (Err(e), _) => {
@@ -173,6 +182,14 @@ impl Service for SegmenterService {
 
     fn latency(&self) -> Option<&LatencyRecorder> {
         Some(&self.latency)
+    }
+
+    fn counters(&self) -> Option<String> {
+        let c = &self.counters;
+        Some(format!(
+            "segmenter counters: masks={} stale_attention={} frames_skipped={}",
+            c.masks, c.stale_attention, c.skipped_frames
+        ))
     }
 }
 

@@ -263,6 +263,8 @@ pub struct RobotState {
     /// Estimated contact force along probe z, N.
     pub force_z_n: f64,
     pub force_setpoint_n: f64,
+    /// Distance advanced along the vessel in this scan, m.
+    pub scanned_m: f64,
     /// Age of the vision result used this cycle, ns (u64::MAX if none).
     pub vision_age_ns: u64,
     pub lost_packets: u64,
@@ -297,6 +299,9 @@ impl ScanRequest {
     pub const START: u8 = 1;
     /// Stop: retract from any phase.
     pub const STOP: u8 = 2;
+    /// Resume the scan a restarted controller found interrupted: approach and contact from the
+    /// measured pose, then advance from where the scan was.
+    pub const RESUME: u8 = 3;
 }
 
 /// A request to the (simulated) robot application: what an operator does at the smartPAD

@@ -35,14 +35,16 @@ pub trait ValueChannel {
     const CAPACITY: Capacity;
 }
 
-/// Per-frame data: one publisher, a few subscribers, a short buffer so a consumer that is
-/// briefly late still sees every frame, and the newest frame for a consumer that (re)joins.
+/// Per-frame data: one publisher (a second, from a second system on the domain or a service
+/// started twice, is refused: a restarted publisher first removes its dead predecessor's port,
+/// `Ipc::open`), a few subscribers, a short buffer so a consumer that is briefly late still
+/// sees every frame, and the newest frame for a consumer that (re)joins.
 const PER_FRAME: Capacity = Capacity {
     history: 1,
     subscriber_buffer: 4,
     subscriber_borrowed: 4,
     publisher_loans: 2,
-    max_publishers: 2,
+    max_publishers: 1,
     max_subscribers: 8,
     max_nodes: 16,
 };

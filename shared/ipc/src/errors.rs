@@ -49,6 +49,11 @@ pub enum ChannelOpenError {
         process: String,
         role: &'static str,
     },
+    #[error(
+        "channel {service}: it takes {max} publisher(s) and has them: another process already \
+         publishes it (a second system on this domain, or the same service started twice)"
+    )]
+    PublishersFull { service: &'static str, max: usize },
     #[error("channel {service}: {source}")]
     Other {
         service: &'static str,

@@ -120,7 +120,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
     },
     ChannelSpec {
         name: "russ/scan-request",
-        carries: "scan start/stop",
+        carries: "scan start/stop/resume",
         publishers: &["russ scan", "russ bench"],
         subscribers: &[opt("controller")],
         many_publishers: true,

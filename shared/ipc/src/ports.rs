@@ -6,7 +6,7 @@ use crate::errors::{ChannelOpenError, IpcOpenError, ReceiveError, SendError};
 use crate::graph::{self, Role};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
@@ -90,6 +90,16 @@ fn service_name(name: &'static str) -> Result<ServiceName, ChannelOpenError> {
         service: name,
         source: e.into(),
     })
+}
+
+/// A publisher the channel refused; a full channel is named as such.
+fn publisher_error(service: &'static str, max: usize, e: PublisherCreateError) -> ChannelOpenError {
+    match e {
+        PublisherCreateError::ExceedsMaxSupportedPublishers => {
+            ChannelOpenError::PublishersFull { service, max }
+        }
+        e => other(service, e),
+    }
 }
 
 fn other(
@@ -235,7 +245,7 @@ impl Ipc {
             .max_loaned_samples(C::CAPACITY.publisher_loans)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
-            .map_err(|e| other(C::NAME, e))?;
+            .map_err(|e| publisher_error(C::NAME, C::CAPACITY.max_publishers, e))?;
         let notifier = self
             .wakeup_service(C::NAME)?
             .notifier_builder()
@@ -290,7 +300,7 @@ impl Ipc {
             .max_loaned_samples(C::CAPACITY.publisher_loans)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
-            .map_err(|e| other(C::NAME, e))?;
+            .map_err(|e| publisher_error(C::NAME, C::CAPACITY.max_publishers, e))?;
         Ok(ValuePublisher {
             publisher,
             _channel: PhantomData,

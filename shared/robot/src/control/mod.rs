@@ -163,6 +163,8 @@ pub struct Controller {
     contact_force_n: f64,
     /// Distance advanced along y in this scan, m.
     scanned_m: f64,
+    /// Where a resumed scan goes on from once contact is made again, m.
+    resume_from_m: Option<f64>,
     /// Distance retracted so far, m.
     retracted_m: f64,
     counters: GuardCounters,
@@ -188,6 +190,7 @@ impl Controller {
             setpoint_n: 0.0,
             contact_force_n: 0.0,
             scanned_m: 0.0,
+            resume_from_m: None,
             retracted_m: 0.0,
             counters: GuardCounters::default(),
         }
@@ -197,7 +200,23 @@ impl Controller {
     pub fn start(&mut self) {
         if self.phase == ScanPhase::Idle {
             self.phase = ScanPhase::Approach;
+            self.resume_from_m = None;
         }
+    }
+
+    /// Resumes a scan interrupted at `scanned_m` (a controller restart): from Idle, approach
+    /// and contact from wherever the probe is, then advance from `scanned_m` instead of 0.
+    /// Ignored in other phases.
+    pub fn resume(&mut self, scanned_m: f64) {
+        if self.phase == ScanPhase::Idle {
+            self.phase = ScanPhase::Approach;
+            self.resume_from_m = Some(scanned_m.clamp(0.0, self.params.scan_length_m));
+        }
+    }
+
+    /// Distance advanced along the vessel in this scan, m.
+    pub fn scanned_m(&self) -> f64 {
+        self.scanned_m
     }
 
     /// Stops the scan from any phase by retracting.
@@ -371,7 +390,7 @@ impl Controller {
                     (self.contact_force_n - p.force_setpoint_n).abs() <= p.force_settle_tolerance_n;
                 if self.setpoint_n >= p.force_setpoint_n && settled {
                     self.phase = ScanPhase::Scan;
-                    self.scanned_m = 0.0;
+                    self.scanned_m = self.resume_from_m.take().unwrap_or(0.0);
                 }
             }
             ScanPhase::Scan => {

@@ -1,8 +1,7 @@
 //! Any byte string gives a message or an error, never a panic; whatever decodes re-encodes
 //! into the 1500-byte buffer and decodes again.
 //!
-//! `cargo +nightly fuzz run fri_decode` (from `shared/robot/fuzz`), seeded with
-//! `../tests/fixtures/fri/*.bin`.
+//! Run: `fuzz/README.md`; seeded with `shared/robot/tests/fixtures/fri/*.bin`.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;

@@ -1,0 +1,226 @@
+//! The whole simulated system (`config/sim.toml` under `russ up`, its own domain, ports and run
+//! folder, scanning from the start), and each service in turn killed with SIGKILL, then each
+//! stopped with SIGSTOP: the supervisor brings the service back (a SIGSTOPped one when its
+//! heartbeats stop), every other service keeps its pid, and across the whole run no two
+//! consecutive commands to the robot differ by more than the guard allows. Recovery times and
+//! the largest joint step are printed (`--nocapture`) for the README's fault table; no time is
+//! asserted beyond "it came back".
+
+use russ_core::messages::RobotState;
+use russ_ipc::graph::SERVICES;
+use russ_ipc::{Domain, Ipc, ValueSubscriber, channels};
+use russ_robot::control::ScanPhase;
+use russ_robot::kinematics::JOINT_VELOCITY_LIMITS_RAD_S;
+use russ_tests::{Peer, bin, free_udp_port, pid_alive, unique_domain};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// `config/sim.toml` with this run's domain, run folder and ports, and the scan autostarted.
+fn config(dir: &Path, domain: &str) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let text = std::fs::read_to_string(root.join("config/sim.toml")).unwrap();
+    let (client, robot) = (free_udp_port(), free_udp_port());
+    let manifest = root.join("models/manifest.toml").canonicalize().unwrap();
+    let mut out = String::new();
+    for line in text.lines() {
+        let key = line.split('=').next().unwrap_or("").trim();
+        let value = match key {
+            "domain" => format!("{domain:?}"),
+            "run_dir" => format!("{:?}", dir.display().to_string()),
+            "controller_address" => format!("\"127.0.0.1:{client}\""),
+            "robot_address" => format!("\"127.0.0.1:{robot}\""),
+            "autostart_scan" => "true".into(),
+            "manifest" => format!("{:?}", manifest.display().to_string()),
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+                continue;
+            }
+        };
+        out.push_str(&format!("{key} = {value}\n"));
+    }
+    let path = dir.join("config.toml");
+    std::fs::write(&path, out).unwrap();
+    path
+}
+
+fn status(path: &Path) -> BTreeMap<String, Value> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return BTreeMap::new();
+    };
+    let Ok(json) = serde_json::from_str::<Value>(&text) else {
+        return BTreeMap::new();
+    };
+    json["services"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|s| (s["name"].as_str().unwrap_or("").to_string(), s.clone()))
+        .collect()
+}
+
+/// Running, with a pid and a recent heartbeat.
+fn running_pid(service: &Value) -> Option<u32> {
+    let fresh = service["heartbeat_age_ms"]
+        .as_u64()
+        .is_some_and(|a| a < 1000);
+    (service["state"] == "running" && fresh)
+        .then(|| service["pid"].as_u64().map(|p| p as u32))
+        .flatten()
+}
+
+/// Follows the robot states: the phase and the largest step of the commanded joints between
+/// two consecutive FRI cycles, as a fraction of each joint's velocity limit per cycle.
+struct Commands {
+    states: ValueSubscriber<channels::RobotStates>,
+    last: Option<RobotState>,
+    largest_step: f64,
+    phase: Option<ScanPhase>,
+}
+
+impl Commands {
+    fn poll(&mut self) {
+        while let Some(state) = self.states.receive().expect("robot states") {
+            if let Some(last) = &self.last
+                && state.fri_sequence == last.fri_sequence.wrapping_add(1)
+                && state.session_state == last.session_state
+            {
+                for ((now, before), limit) in state
+                    .commanded_q_rad
+                    .iter()
+                    .zip(&last.commanded_q_rad)
+                    .zip(JOINT_VELOCITY_LIMITS_RAD_S)
+                {
+                    let step = (now - before).abs() / (limit * 1e-3);
+                    self.largest_step = self.largest_step.max(step);
+                }
+            }
+            self.phase = ScanPhase::from_code(state.scan_state);
+            self.last = Some(state);
+        }
+    }
+}
+
+#[test]
+fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = unique_domain("faults");
+    let config = config(dir.path(), &domain);
+    let status_path = dir.path().join(&domain).join("status.json");
+    let mut cmd = Command::new(bin("russ"));
+    cmd.args(["up", "--config"])
+        .arg(&config)
+        .env_remove("RUSS_DOMAIN");
+    let mut up = Peer::spawn(cmd);
+    let wait_all = |timeout: Duration| -> BTreeMap<String, u32> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let st = status(&status_path);
+            let pids: BTreeMap<String, u32> = SERVICES
+                .iter()
+                .filter_map(|&s| Some((s.to_string(), running_pid(st.get(s)?)?)))
+                .collect();
+            if pids.len() == SERVICES.len() {
+                return pids;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "not every service running after {timeout:?}: {st:?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    let mut pids = wait_all(Duration::from_secs(60));
+    let ipc = Ipc::open("fault-matrix-test", &Domain::new(&domain).unwrap()).unwrap();
+    let mut commands = Commands {
+        states: ipc.value_subscriber::<channels::RobotStates>().unwrap(),
+        last: None,
+        largest_step: 0.0,
+        phase: None,
+    };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !matches!(commands.phase, Some(ScanPhase::Contact | ScanPhase::Scan)) {
+        assert!(Instant::now() < deadline, "the scan never reached contact");
+        commands.poll();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+
+    let mut recoveries = Vec::new();
+    for signal in [libc::SIGKILL, libc::SIGSTOP] {
+        for &victim in &SERVICES {
+            let old = pids[victim];
+            // SAFETY: signalling a child of the supervisor by pid.
+            unsafe { libc::kill(old as i32, signal) };
+            let hit = Instant::now();
+            let deadline = hit + Duration::from_secs(30);
+            let back = loop {
+                commands.poll();
+                let st = status(&status_path);
+                if let Some(pid) = st.get(victim).and_then(running_pid)
+                    && pid != old
+                {
+                    break pid;
+                }
+                assert!(
+                    Instant::now() < deadline,
+                    "{victim} not back 30 s after signal {signal}: {:?}",
+                    st.get(victim)
+                );
+                std::thread::sleep(Duration::from_millis(10));
+            };
+            let recovery = hit.elapsed();
+            assert!(!pid_alive(old) || signal == libc::SIGSTOP, "{victim} {old}");
+            // Everyone else is untouched.
+            let now = wait_all(Duration::from_secs(30));
+            for (name, pid) in &now {
+                if name != victim {
+                    assert_eq!(
+                        pid, &pids[name],
+                        "{name} was restarted when {victim} was hit"
+                    );
+                }
+            }
+            pids = now;
+            assert_eq!(pids[victim], back);
+            recoveries.push((
+                if signal == libc::SIGKILL {
+                    "SIGKILL"
+                } else {
+                    "SIGSTOP"
+                },
+                victim,
+                recovery,
+            ));
+            // Let the link and the pipeline settle before the next fault.
+            let settle = Instant::now() + Duration::from_millis(1500);
+            while Instant::now() < settle {
+                commands.poll();
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+    }
+    for (signal, victim, recovery) in &recoveries {
+        eprintln!("{signal} {victim}: back after {recovery:?}");
+    }
+    eprintln!(
+        "largest commanded joint step between consecutive cycles: {:.3} of the velocity limit",
+        commands.largest_step
+    );
+    // The controller's guard allows 0.9 of each joint's velocity limit per cycle.
+    assert!(
+        commands.largest_step <= 0.9 + 1e-6,
+        "a command step of {} of the limit",
+        commands.largest_step
+    );
+    assert!(commands.largest_step > 0.0, "the robot never moved");
+    // This test's ports go first: stopping, the supervisor removes the domain's files.
+    drop((commands, ipc));
+    up.signal(libc::SIGTERM);
+    up.wait_exit(Duration::from_secs(20))
+        .expect("russ up stops");
+    let left = Domain::new(&domain).unwrap().leftover_files();
+    assert!(left.is_empty(), "iceoryx2 files left behind: {left:?}");
+}
