@@ -38,9 +38,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Segmenter input sides the issue asks for, px.
+/// Segmenter input sides reported on (measured where a model of that size exists), px.
 const SEGMENTER_SIZES: [usize; 3] = [128, 192, 256];
-/// Estimator history lengths the issue asks for, frames.
+/// Estimator history lengths it reports on, frames.
 const HISTORY_FRAMES: [usize; 3] = [16, 32, 64];
 /// File name of ONNX Runtime's CUDA provider, beside the core library when it has one.
 const CUDA_PROVIDER_LIBRARY: &str = "libonnxruntime_providers_cuda.so";
@@ -198,7 +198,7 @@ pub struct InferenceReport {
     pub warmup: usize,
     pub max_seconds: f64,
     pub rows: Vec<Row>,
-    /// The sizes the issue asks for that no model in the manifests has, and why; absent when none.
+    /// The reported sizes that no model in the manifests has, and why; absent when none.
     pub not_measured: Option<String>,
 }
 
@@ -686,7 +686,7 @@ impl Limits {
     }
 }
 
-/// The sizes the issue asks for that no estimator or segmenter in `manifests` has (of any
+/// The reported sizes that no estimator or segmenter in `manifests` has (of any
 /// variant: sizes of a variant left out are simply not asked for), and why, in one line.
 fn not_measured<'m>(manifests: impl Iterator<Item = &'m Manifest> + Clone) -> Option<String> {
     let missing = |asked: &[usize], role: ModelRole, dim: fn(&[usize]) -> Option<usize>| {
