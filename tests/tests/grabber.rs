@@ -152,6 +152,66 @@ fn replay_plays_a_png_folder_in_order_and_loops() {
 }
 
 #[test]
+fn all_black_and_saturated_frames_go_out_counted_and_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames_dir = dir.path().join("frames");
+    std::fs::create_dir(&frames_dir).unwrap();
+    for (name, level) in [("a.png", 0u8), ("b.png", 255), ("c.png", 90)] {
+        let image = GrayImage {
+            width: 32,
+            height: 32,
+            pixels: vec![level; 32 * 32],
+        };
+        write_png_gray(&frames_dir.join(name), &image).unwrap();
+    }
+    let d = unique_domain("grabcontent");
+    let ipc = Ipc::open("grabber-test", &Domain::new(&d).unwrap()).unwrap();
+    let sub = ipc
+        .subscriber::<channels::Frames>(Shape::image(SIZE, SIZE))
+        .unwrap();
+    let body = format!(
+        "source = \"replay\"\n[grabber.replay]\ndir = \"{}\"\nrate_hz = 50\nlooping = true",
+        frames_dir.display()
+    );
+    let peer = grabber(&config(dir.path(), &d, &body), &d);
+    peer.expect_line(WAIT, "the all-black warning", |l| {
+        l.contains("is all black (brightest grey 0)")
+    });
+    peer.expect_line(WAIT, "the saturated warning", |l| {
+        l.contains("is saturated (darkest grey 255)")
+    });
+    // They still go out: the segmenter finds nothing in them and the controller holds.
+    let mut levels = std::collections::BTreeSet::new();
+    let deadline = Instant::now() + WAIT;
+    while levels.len() < 3 && Instant::now() < deadline {
+        sub.wait(Duration::from_millis(50));
+        while let Some(f) = sub.receive().unwrap() {
+            levels.insert(f.payload()[0]);
+        }
+    }
+    assert_eq!(levels.into_iter().collect::<Vec<_>>(), [0, 90, 255]);
+    peer.signal(libc::SIGTERM);
+    let line = peer.expect_line(WAIT, "the counters at stop", |l| {
+        l.contains("grabber counters:")
+    });
+    let count = |key: &str| -> u64 {
+        line.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {key} in {line}"))
+    };
+    let frames = count("frames");
+    assert!(count("all_black") >= 1 && count("saturated") >= 1, "{line}");
+    // One frame in three of each kind (the counts trail the frames by at most one each).
+    assert!(
+        count("all_black") + count("saturated") <= 2 * frames / 3 + 2,
+        "{line}"
+    );
+    drop(sub);
+    stop(peer, &d);
+}
+
+#[test]
 fn bad_replay_folders_are_refused_with_the_problem_named() {
     let dir = tempfile::tempdir().unwrap();
     let d = unique_domain("grabbad");

@@ -49,6 +49,52 @@ pub enum GrabberError {
     Roi(#[from] convert::ConvertError),
 }
 
+/// Brightest grey of a frame counted as all black: no echo at all (the probe in the air, or the
+/// scanner's video lost). Speckle in tissue is far brighter than this.
+pub const BLACK_MAX_GREY: u8 = 8;
+/// Darkest grey of a frame counted as saturated (gain or the video level far too high).
+pub const SATURATED_MIN_GREY: u8 = 247;
+
+/// What a frame's pixels say about the source, beside the frame itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameContent {
+    Image,
+    /// Every pixel at most [`BLACK_MAX_GREY`].
+    AllBlack {
+        max: u8,
+    },
+    /// Every pixel at least [`SATURATED_MIN_GREY`].
+    Saturated {
+        min: u8,
+    },
+}
+
+impl FrameContent {
+    pub fn of(pixels: &[u8]) -> FrameContent {
+        let (min, max) = pixels
+            .iter()
+            .fold((u8::MAX, u8::MIN), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        if pixels.is_empty() {
+            FrameContent::Image
+        } else if max <= BLACK_MAX_GREY {
+            FrameContent::AllBlack { max }
+        } else if min >= SATURATED_MIN_GREY {
+            FrameContent::Saturated { min }
+        } else {
+            FrameContent::Image
+        }
+    }
+}
+
+/// Frames the grabber sent whose content shows a problem upstream. They still go out (the
+/// segmenter finds no vessel in them and the controller holds on stale vision); they are
+/// counted and reported so that the operator learns why.
+#[derive(Debug, Default, Clone, Copy)]
+struct ContentCounts {
+    all_black: u64,
+    saturated: u64,
+}
+
 /// The frame channel, the pose source and the frame counter every source shares.
 struct Output {
     frames: SlicePublisher<channels::Frames>,
@@ -59,6 +105,7 @@ struct Output {
     height: u32,
     seq: u64,
     latency: LatencyRecorder,
+    content: ContentCounts,
     reporter: Reporter,
 }
 
@@ -89,9 +136,13 @@ impl Output {
         let mut trace = Trace::new(self.seq, capture_ns);
         trace.set_received(Stage::Grabber, received_ns);
         let mut outcome = Ok(());
+        let mut content = FrameContent::Image;
         let (width, height) = (self.width, self.height);
         let sent = self.frames.publish(|header, pixels| {
             outcome = fill(pixels);
+            if outcome.is_ok() {
+                content = FrameContent::of(pixels);
+            }
             trace.set_done(Stage::Grabber, monotonic_ns());
             // A loan cannot be withdrawn through the channel API, so a frame whose fill failed
             // goes out with a 0x0 header, which every consumer's shape check refuses.
@@ -121,6 +172,31 @@ impl Output {
             return None;
         }
         self.latency.record_stage(Stage::Grabber, &trace);
+        match content {
+            FrameContent::Image => {}
+            FrameContent::AllBlack { max } => {
+                self.content.all_black += 1;
+                self.reporter.warn(
+                    "all-black frame",
+                    format_args!(
+                        "frame {} is all black (brightest grey {max}): the probe is off the \
+                         skin, or the scanner's video is lost; {} such frames so far",
+                        trace.seq, self.content.all_black
+                    ),
+                );
+            }
+            FrameContent::Saturated { min } => {
+                self.content.saturated += 1;
+                self.reporter.warn(
+                    "saturated frame",
+                    format_args!(
+                        "frame {} is saturated (darkest grey {min}): the scanner's gain or the \
+                         grabber's video level is far too high; {} such frames so far",
+                        trace.seq, self.content.saturated
+                    ),
+                );
+            }
+        }
         Some(trace)
     }
 }
@@ -174,6 +250,7 @@ impl Service for GrabberService {
             height: sizes.frame_height,
             seq: 0,
             latency: LatencyRecorder::new(ctx.budget_ns()),
+            content: ContentCounts::default(),
             reporter: Reporter::default(),
         };
         let now = monotonic_ns();
@@ -295,6 +372,14 @@ impl Service for GrabberService {
         Some(&self.out.latency)
     }
 
+    fn counters(&self) -> Option<String> {
+        let out = &self.out;
+        Some(format!(
+            "grabber counters: frames={} all_black={} saturated={}",
+            out.seq, out.content.all_black, out.content.saturated
+        ))
+    }
+
     fn stop(self, _ctx: &mut Context) -> Result<(), GrabberError> {
         let bad = self.out.reporter.count("bad frame");
         if bad > 0 {
@@ -363,6 +448,21 @@ fn capture_v4l2(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_content_names_black_and_saturated_frames() {
+        assert_eq!(
+            FrameContent::of(&[0, 3, 8]),
+            FrameContent::AllBlack { max: 8 }
+        );
+        assert_eq!(FrameContent::of(&[0, 3, 9]), FrameContent::Image);
+        assert_eq!(
+            FrameContent::of(&[255, 247]),
+            FrameContent::Saturated { min: 247 }
+        );
+        assert_eq!(FrameContent::of(&[255, 246]), FrameContent::Image);
+        assert_eq!(FrameContent::of(&[]), FrameContent::Image);
+    }
 
     #[test]
     fn pacing_keeps_rhythm_but_does_not_burst_after_a_stall() {
