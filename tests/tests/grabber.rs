@@ -1,5 +1,6 @@
 //! `russ-grabber` in its `sim` and `replay` modes, publishing to this test process through real
-//! channels, and its clear refusals of a bad replay folder and a missing V4L2 device.
+//! channels; all-black and saturated frames counted and reported; its clear refusals of a bad
+//! replay folder and a missing V4L2 device.
 
 use russ_core::messages::FrameSource;
 use russ_ipc::{Domain, Ipc, Shape, channels};
@@ -27,6 +28,49 @@ fn grabber(config: &Path, domain: &str) -> Peer {
     let mut cmd = Command::new(bin("russ-grabber"));
     cmd.arg("--config").arg(config).env("RUSS_DOMAIN", domain);
     Peer::spawn(cmd)
+}
+
+/// A grabber replaying, at 50 Hz and looping, a folder of uniform 32 x 32 PNGs (upscaled to
+/// 64 x 64 by the grabber), with a subscriber to its frames.
+struct ReplayGrabber {
+    _dir: tempfile::TempDir,
+    _ipc: Ipc,
+    frames: russ_ipc::SliceSubscriber<channels::Frames>,
+    domain: String,
+    peer: Peer,
+}
+
+impl ReplayGrabber {
+    fn start(tag: &str, levels: &[(&str, u8)]) -> ReplayGrabber {
+        let dir = tempfile::tempdir().unwrap();
+        let frames_dir = dir.path().join("frames");
+        std::fs::create_dir(&frames_dir).unwrap();
+        for &(name, level) in levels {
+            let image = GrayImage {
+                width: 32,
+                height: 32,
+                pixels: vec![level; 32 * 32],
+            };
+            write_png_gray(&frames_dir.join(name), &image).unwrap();
+        }
+        let domain = unique_domain(tag);
+        let ipc = Ipc::open("grabber-test", &Domain::new(&domain).unwrap()).unwrap();
+        let frames = ipc
+            .subscriber::<channels::Frames>(Shape::image(SIZE, SIZE))
+            .unwrap();
+        let body = format!(
+            "source = \"replay\"\n[grabber.replay]\ndir = \"{}\"\nrate_hz = 50\nlooping = true",
+            frames_dir.display()
+        );
+        let peer = grabber(&config(dir.path(), &domain, &body), &domain);
+        ReplayGrabber {
+            _dir: dir,
+            _ipc: ipc,
+            frames,
+            domain,
+            peer,
+        }
+    }
 }
 
 /// Stops the grabber with SIGTERM and checks it exits 0; removes the domain's files.
@@ -108,28 +152,9 @@ fn sim_frames_and_truth_reach_another_process() {
 
 #[test]
 fn replay_plays_a_png_folder_in_order_and_loops() {
-    let dir = tempfile::tempdir().unwrap();
-    let frames_dir = dir.path().join("frames");
-    std::fs::create_dir(&frames_dir).unwrap();
-    // 32 x 32 recordings, upscaled to 64 x 64 by the grabber; names sort as 0, 1, 2.
-    for (name, level) in [("b.png", 20u8), ("a.png", 10), ("c.png", 30)] {
-        let image = GrayImage {
-            width: 32,
-            height: 32,
-            pixels: vec![level; 32 * 32],
-        };
-        write_png_gray(&frames_dir.join(name), &image).unwrap();
-    }
-    let d = unique_domain("grabreplay");
-    let ipc = Ipc::open("grabber-test", &Domain::new(&d).unwrap()).unwrap();
-    let sub = ipc
-        .subscriber::<channels::Frames>(Shape::image(SIZE, SIZE))
-        .unwrap();
-    let body = format!(
-        "source = \"replay\"\n[grabber.replay]\ndir = \"{}\"\nrate_hz = 50\nlooping = true",
-        frames_dir.display()
-    );
-    let peer = grabber(&config(dir.path(), &d, &body), &d);
+    // Names sort as 0, 1, 2.
+    let replay = ReplayGrabber::start("grabreplay", &[("b.png", 20), ("a.png", 10), ("c.png", 30)]);
+    let (peer, d, sub) = (replay.peer, replay.domain, replay.frames);
     let mut levels = Vec::new();
     let deadline = Instant::now() + WAIT;
     while levels.len() < 7 && Instant::now() < deadline {
@@ -153,27 +178,11 @@ fn replay_plays_a_png_folder_in_order_and_loops() {
 
 #[test]
 fn all_black_and_saturated_frames_go_out_counted_and_reported() {
-    let dir = tempfile::tempdir().unwrap();
-    let frames_dir = dir.path().join("frames");
-    std::fs::create_dir(&frames_dir).unwrap();
-    for (name, level) in [("a.png", 0u8), ("b.png", 255), ("c.png", 90)] {
-        let image = GrayImage {
-            width: 32,
-            height: 32,
-            pixels: vec![level; 32 * 32],
-        };
-        write_png_gray(&frames_dir.join(name), &image).unwrap();
-    }
-    let d = unique_domain("grabcontent");
-    let ipc = Ipc::open("grabber-test", &Domain::new(&d).unwrap()).unwrap();
-    let sub = ipc
-        .subscriber::<channels::Frames>(Shape::image(SIZE, SIZE))
-        .unwrap();
-    let body = format!(
-        "source = \"replay\"\n[grabber.replay]\ndir = \"{}\"\nrate_hz = 50\nlooping = true",
-        frames_dir.display()
+    let replay = ReplayGrabber::start(
+        "grabcontent",
+        &[("a.png", 0), ("b.png", 255), ("c.png", 90)],
     );
-    let peer = grabber(&config(dir.path(), &d, &body), &d);
+    let (peer, d, sub) = (replay.peer, replay.domain, replay.frames);
     peer.expect_line(WAIT, "the all-black warning", |l| {
         l.contains("is all black (brightest grey 0)")
     });
