@@ -365,17 +365,32 @@ pub fn run_pipeline(args: &PipelineArgs) -> Result<Vec<PipelineRun>, crate::CliE
         args.out.display()
     );
     let markdown = pipeline_markdown(&machine, &command, &runs);
-    let json = serde_json::to_string_pretty(&serde_json::json!({
+    let json = serde_json::json!({
         "command": command,
         "machine": machine,
         "runs": runs,
-    }))?;
-    for (name, text) in [("pipeline.md", &markdown), ("pipeline.json", &json)] {
-        let path = out.join(name);
-        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
+    });
+    write_report(&out, "pipeline", &markdown, &json)?;
     print!("\n{markdown}");
     Ok(runs)
+}
+
+/// Writes a benchmark's `NAME.md` and `NAME.json` into `out`.
+fn write_report(
+    out: &Path,
+    name: &str,
+    markdown: &str,
+    json: &impl Serialize,
+) -> Result<(), crate::CliError> {
+    let json = serde_json::to_string_pretty(json)?;
+    for (file, text) in [
+        (format!("{name}.md"), markdown),
+        (format!("{name}.json"), &json),
+    ] {
+        let path = out.join(file);
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn run_mode(

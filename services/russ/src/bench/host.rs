@@ -9,7 +9,7 @@
 //! This is the measurement `cyclictest` (rt-tests) makes, done here so that `russ bench all`
 //! needs no extra tool and reports it in the same table format.
 
-use super::{Machine, cpu_times};
+use super::{Machine, cpu_times, write_report};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -108,15 +108,12 @@ pub fn run(args: &HostArgs) -> Result<HostReport, crate::CliError> {
         report.over_one_period,
         report.host_steal_percent,
     );
-    let json = serde_json::to_string_pretty(&serde_json::json!({
+    let json = serde_json::json!({
         "command": command,
         "machine": machine,
         "host": report,
-    }))?;
-    for (name, text) in [("host.md", &md), ("host.json", &json)] {
-        let path = args.out.join(name);
-        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
+    });
+    write_report(&args.out, "host", &md, &json)?;
     print!("{md}");
     Ok(report)
 }

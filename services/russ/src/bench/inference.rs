@@ -358,11 +358,7 @@ pub fn run(args: &InferenceArgs) -> Result<InferenceReport, crate::CliError> {
         rows,
     };
     let markdown = markdown(&report);
-    let json = serde_json::to_string_pretty(&report)?;
-    for (name, text) in [("inference.md", &markdown), ("inference.json", &json)] {
-        let path = args.out.join(name);
-        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
+    super::write_report(&args.out, "inference", &markdown, &report)?;
     print!("\n{markdown}");
     Ok(report)
 }

@@ -146,15 +146,12 @@ pub fn run(args: &TransportArgs) -> Result<Vec<Case>, crate::CliError> {
         args.out.display()
     );
     let markdown = markdown(&machine, &command, &cases);
-    let json = serde_json::to_string_pretty(&serde_json::json!({
+    let json = serde_json::json!({
         "command": command,
         "machine": machine,
         "cases": cases,
-    }))?;
-    for (name, text) in [("transport.md", &markdown), ("transport.json", &json)] {
-        let path = args.out.join(name);
-        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
+    });
+    super::write_report(&args.out, "transport", &markdown, &json)?;
     print!("\n{markdown}");
     Ok(cases)
 }
