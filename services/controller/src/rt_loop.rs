@@ -81,7 +81,9 @@ impl LoopShared {
     }
 
     /// Hands a new mask to the loop (the newest wins). Returns the mask it replaced if the
-    /// loop never took that one from the slot.
+    /// loop never took that one from the slot. (A loop that loads the old mask between this
+    /// load and store, and marks it taken after the check, has it counted twice: at most one
+    /// frame of the account, against a compare-and-swap in the 1 kHz thread.)
     pub fn publish_mask(&self, mask: Option<MaskInput>) -> Option<MaskInput> {
         let previous = self.mask.load();
         let generation = previous.generation + 1;
