@@ -3,6 +3,9 @@
 //! The tests start real processes: the workspace's service binaries and the helper binaries in
 //! `src/bin/` (a frame publisher/subscriber, and a service that crashes, hangs or ignores
 //! SIGTERM on request). `cargo test --workspace` builds all of them next to the test binaries.
+//! [`lossy_link`] is the kit's network fault injector for the FRI link.
+
+pub mod lossy_link;
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -155,8 +158,8 @@ pub fn pid_alive(pid: u32) -> bool {
 /// `robot_port`, the controller on the normal scheduler (tests share two cores; robot-sim
 /// keeps its default, SCHED_FIFO where permitted, as the real robot's controller), and the
 /// robot's link grading relaxed so that a test client descheduled for a few ms does not drop
-/// the session (a 200 ms stall still does); `controller` adds lines to `[robot.controller]`
-/// and `extra` follows as more TOML.
+/// the session (a 200 ms stall still does); `controller` adds lines to `[robot.controller]` (a
+/// `realtime` line among them replaces the normal scheduler) and `extra` follows as more TOML.
 pub fn fri_link_config(
     client_port: u16,
     robot_port: u16,
@@ -164,6 +167,11 @@ pub fn fri_link_config(
     extra: &str,
 ) -> tempfile::NamedTempFile {
     use std::io::Write;
+    let realtime = if controller.contains("realtime") {
+        ""
+    } else {
+        "realtime = \"off\""
+    };
     let mut config = tempfile::NamedTempFile::new().expect("temp config");
     write!(
         config,
@@ -173,7 +181,7 @@ controller_address = "127.0.0.1:{client_port}"
 robot_address = "127.0.0.1:{robot_port}"
 
 [robot.controller]
-realtime = "off"
+{realtime}
 {controller}
 
 [robot.session]

@@ -176,10 +176,12 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
             // Everyone else is untouched.
             let now = wait_all(Duration::from_secs(30));
             for (name, pid) in &now {
-                if name != victim {
-                    assert_eq!(
-                        pid, &pids[name],
-                        "{name} was restarted when {victim} was hit"
+                if name != victim && pid != &pids[name] {
+                    panic!(
+                        "{name} was restarted when {victim} was hit ({} -> {pid}); the \
+                         supervisor said:\n{}",
+                        pids[name],
+                        up.lines_so_far().join("\n")
                     );
                 }
             }

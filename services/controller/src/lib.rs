@@ -2,8 +2,12 @@
 //!
 //! * [`FriLink`]: the client's UDP socket. It takes datagrams only from the configured robot
 //!   address (others are dropped unread and counted), blocks (with a timeout) until a
-//!   monitoring message arrives, then drains whatever else is queued and keeps only the newest
-//!   datagram, so a client that was held up answers the robot's current state, not a backlog.
+//!   monitoring message arrives, then drains whatever else is queued into a batch.
+//! * [`ControlCycle::on_datagrams`] takes a batch in arrival order: every datagram is decoded
+//!   and classified (damaged, duplicate, reordered: counted), and only the newest fresh
+//!   message runs the control law and is answered, so a client that was held up answers the
+//!   robot's current state, not a backlog, and a datagram that overtook an older one is
+//!   answered instead of the older one.
 //! * [`ControlCycle`]: one FRI cycle, pure logic with time passed in: decode, session
 //!   bookkeeping ([`ClientSession`]), the scan controller ([`Controller`], which re-seeds from
 //!   the measured joints on every session change) on the newest vessel mask, and the command
@@ -28,7 +32,7 @@ use russ_robot::fri::{
     CommandData, CommandMessage, FriBuffer, FriError, Joints, MonitoringMessage, SessionState,
 };
 use russ_robot::link::{LinkCondition, LinkConditionCounts};
-use russ_robot::session::{Arrival, ClientSession};
+use russ_robot::session::{Arrival, ClientSession, MonitoringVerdict};
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
@@ -42,18 +46,24 @@ pub mod telemetry;
 pub const RECEIVE_BUFFER_BYTES: usize = russ_robot::fri::FRI_MAX_MESSAGE_BYTES + 1;
 type ReceiveBuffer = [u8; RECEIVE_BUFFER_BYTES];
 
+/// Datagrams one receive keeps: a cycle late by this many periods keeps its newest ones
+/// (the older arrivals beyond are dropped unread and counted as overflow).
+pub const BATCH_DATAGRAMS: usize = 8;
+
 /// The client end of the FRI link.
 pub struct FriLink {
     socket: UdpSocket,
-    /// The newest datagram of the last receive.
-    newest: ReceiveBuffer,
-    newest_len: usize,
-    /// Where a drained datagram is read before it becomes the newest.
+    /// The last receive's datagrams, a ring in arrival order from `first`.
+    batch: [ReceiveBuffer; BATCH_DATAGRAMS],
+    lengths: [usize; BATCH_DATAGRAMS],
+    first: usize,
+    count: usize,
+    /// Where each datagram is read before it is known to be the robot's.
     scratch: ReceiveBuffer,
     /// The robot controller's address: the only sender taken, and where replies go.
     robot: SocketAddr,
-    /// Older datagrams dropped because a newer one was queued behind them.
-    skipped: u64,
+    /// Datagrams dropped unread because more than [`BATCH_DATAGRAMS`] were queued.
+    overflow: u64,
     /// Datagrams from other senders, dropped unread.
     foreign: u64,
     /// The sender of the first foreign datagram, for the log.
@@ -68,11 +78,13 @@ impl FriLink {
         socket.set_nonblocking(true)?;
         Ok(FriLink {
             socket,
-            newest: [0; RECEIVE_BUFFER_BYTES],
-            newest_len: 0,
+            batch: [[0; RECEIVE_BUFFER_BYTES]; BATCH_DATAGRAMS],
+            lengths: [0; BATCH_DATAGRAMS],
+            first: 0,
+            count: 0,
             scratch: [0; RECEIVE_BUFFER_BYTES],
             robot,
-            skipped: 0,
+            overflow: 0,
             foreign: 0,
             first_foreign: None,
         })
@@ -82,11 +94,14 @@ impl FriLink {
         self.socket.local_addr()
     }
 
-    /// Waits up to `timeout_ms` for a datagram, then drains the queue; returns the newest
-    /// datagram from the robot, or `None` on timeout or when only other senders spoke.
-    /// The buffer is one byte longer than an FRI message, so that a longer datagram (which
-    /// the kernel cuts to the buffer) is refused by the decoder as oversize.
-    pub fn receive_newest(&mut self, timeout_ms: i32) -> io::Result<Option<&[u8]>> {
+    /// Waits up to `timeout_ms` for a datagram, then drains the queue; returns the robot's
+    /// datagrams in arrival order (the newest [`BATCH_DATAGRAMS`] of them), empty on timeout
+    /// or when only other senders spoke. Each buffer is one byte longer than an FRI message,
+    /// so that a longer datagram (which the kernel cuts to the buffer) is refused by the
+    /// decoder as oversize.
+    pub fn receive_batch(&mut self, timeout_ms: i32) -> io::Result<Batch<'_>> {
+        self.first = 0;
+        self.count = 0;
         let mut poll_fd = libc::pollfd {
             fd: self.socket.as_raw_fd(),
             events: libc::POLLIN,
@@ -97,15 +112,14 @@ impl FriLink {
         if ready < 0 {
             let error = io::Error::last_os_error();
             return if error.kind() == io::ErrorKind::Interrupted {
-                Ok(None)
+                Ok(Batch { link: self })
             } else {
                 Err(error)
             };
         }
         if ready == 0 {
-            return Ok(None);
+            return Ok(Batch { link: self });
         }
-        let mut got = false;
         loop {
             match self.socket.recv_from(&mut self.scratch) {
                 Ok((_, from)) if from != self.robot => {
@@ -113,12 +127,16 @@ impl FriLink {
                     self.first_foreign.get_or_insert(from);
                 }
                 Ok((len, _)) => {
-                    if got {
-                        self.skipped += 1;
+                    // The slot after the last; when the ring is full, the oldest arrival's.
+                    let slot = (self.first + self.count) % BATCH_DATAGRAMS;
+                    std::mem::swap(&mut self.batch[slot], &mut self.scratch);
+                    self.lengths[slot] = len;
+                    if self.count == BATCH_DATAGRAMS {
+                        self.first = (self.first + 1) % BATCH_DATAGRAMS;
+                        self.overflow += 1;
+                    } else {
+                        self.count += 1;
                     }
-                    std::mem::swap(&mut self.newest, &mut self.scratch);
-                    self.newest_len = len;
-                    got = true;
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
                 // ICMP errors from an earlier send (robot not up yet): nothing to read.
@@ -126,7 +144,7 @@ impl FriLink {
                 Err(e) => return Err(e),
             }
         }
-        Ok(got.then(|| &self.newest[..self.newest_len]))
+        Ok(Batch { link: self })
     }
 
     /// Sends `bytes` to the robot.
@@ -134,9 +152,9 @@ impl FriLink {
         self.socket.send_to(bytes, self.robot).map(|_| ())
     }
 
-    /// Datagrams dropped in favour of a newer one.
-    pub fn skipped(&self) -> u64 {
-        self.skipped
+    /// Datagrams dropped unread because more than [`BATCH_DATAGRAMS`] were queued.
+    pub fn overflow(&self) -> u64 {
+        self.overflow
     }
 
     /// Datagrams from senders other than the robot, dropped unread.
@@ -147,6 +165,25 @@ impl FriLink {
     /// The first sender other than the robot, if any spoke.
     pub fn first_foreign(&self) -> Option<SocketAddr> {
         self.first_foreign
+    }
+}
+
+/// The datagrams of one receive, in arrival order.
+pub struct Batch<'a> {
+    link: &'a FriLink,
+}
+
+impl Batch<'_> {
+    pub fn is_empty(&self) -> bool {
+        self.link.count == 0
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &[u8]> {
+        let link = self.link;
+        (0..link.count).map(move |k| {
+            let slot = (link.first + k) % BATCH_DATAGRAMS;
+            &link.batch[slot][..link.lengths[slot]]
+        })
     }
 }
 
@@ -214,6 +251,8 @@ pub struct CycleCounters {
     pub masks_superseded: u64,
     /// Masks replaced unused while the session was not commanding.
     pub masks_not_commanding: u64,
+    /// Fresh monitoring messages not answered because a newer one came in the same receive.
+    pub superseded: u64,
 }
 
 /// One FRI cycle of the client: decode, session, controller, reply.
@@ -367,6 +406,38 @@ impl ControlCycle {
         received_ns: u64,
         out: &mut FriBuffer,
     ) -> Result<CycleOutput, CycleError> {
+        self.on_datagrams(std::iter::once(bytes), received_ns, out)
+    }
+
+    /// Runs one cycle on the datagrams of one receive at `received_ns`, in arrival order:
+    /// each is decoded and classified (and counted when refused or outdated), and the newest
+    /// fresh one runs the control law and is answered; the fresh ones before it are counted
+    /// as superseded. Without a fresh one, the last one's error is returned.
+    pub fn on_datagrams<'b>(
+        &mut self,
+        datagrams: impl IntoIterator<Item = &'b [u8]>,
+        received_ns: u64,
+        out: &mut FriBuffer,
+    ) -> Result<CycleOutput, CycleError> {
+        let mut newest = Err(CycleError::NotFresh);
+        for bytes in datagrams {
+            let taken = self.take(bytes);
+            if taken.is_ok() {
+                if newest.is_ok() {
+                    self.counters.superseded += 1;
+                }
+                newest = taken;
+            } else if newest.is_err() {
+                newest = taken;
+            }
+        }
+        let (message, verdict) = newest?;
+        self.act(&message, verdict, received_ns, out)
+    }
+
+    /// Decodes and classifies one datagram; a fresh monitoring message comes back with the
+    /// session's verdict.
+    fn take(&mut self, bytes: &[u8]) -> Result<(MonitoringMessage, MonitoringVerdict), CycleError> {
         let message = MonitoringMessage::decode(bytes).inspect_err(|e| {
             self.note(LinkCondition::of_error(e), Some(*e));
         })?;
@@ -395,11 +466,21 @@ impl ControlCycle {
         if let Some(tau) = message.external_torque_nm() {
             self.last_torque = *tau;
         }
+        Ok((message, verdict))
+    }
 
+    /// The control law on the fresh `message` and, when one is due, the reply in `out`.
+    fn act(
+        &mut self,
+        message: &MonitoringMessage,
+        verdict: MonitoringVerdict,
+        received_ns: u64,
+        out: &mut FriBuffer,
+    ) -> Result<CycleOutput, CycleError> {
         let vision = self.mask.as_ref().map(|m| &m.vision);
         let fresh_vision = vision
             .is_some_and(|v| received_ns.saturating_sub(v.capture_ns) <= self.params_budget_ns);
-        let action = Self::action(&message);
+        let action = Self::action(message);
         let command = match action {
             CycleAction::Silent => None,
             CycleAction::Control(measured) => {
@@ -456,7 +537,7 @@ impl ControlCycle {
             None
         };
 
-        let state = self.robot_state(&message, received_ns, command);
+        let state = self.robot_state(message, received_ns, command);
         Ok(CycleOutput {
             reply_len,
             state,

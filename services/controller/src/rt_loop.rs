@@ -174,9 +174,9 @@ impl RtLoop {
         let mut socket_errors = 0u64;
         while !shared.shutdown.load(Ordering::Relaxed) {
             shared.cycles.fetch_add(1, Ordering::Relaxed);
-            let datagram = match self.link.receive_newest(self.receive_timeout_ms) {
-                Ok(Some(datagram)) => datagram,
-                Ok(None) => {
+            let batch = match self.link.receive_batch(self.receive_timeout_ms) {
+                Ok(batch) if !batch.is_empty() => batch,
+                Ok(_) => {
                     self.cycle.set_foreign(self.link.foreign());
                     self.publish_conditions(shared, &send);
                     continue;
@@ -198,7 +198,7 @@ impl RtLoop {
                 self.cycle.set_mask(slot.mask);
                 shared.mask_taken.store(mask_generation, Ordering::Release);
             }
-            let result = self.cycle.on_datagram(datagram, received_ns, &mut out);
+            let result = self.cycle.on_datagrams(batch.iter(), received_ns, &mut out);
             self.cycle.set_foreign(self.link.foreign());
             self.publish_conditions(shared, &send);
             let counters = self.cycle.counters();
@@ -243,11 +243,13 @@ impl RtLoop {
             send(Telemetry::State(output.state));
         }
         format!(
-            "1 kHz loop stopped after {} cycles: link conditions: {}; {} skipped for newer, \
-             {socket_errors} socket errors, {} lost monitoring packets, {} holds",
+            "1 kHz loop stopped after {} cycles: link conditions: {}; {} superseded by a newer \
+             one in the same receive, {} dropped for a full receive batch, {socket_errors} \
+             socket errors, {} lost monitoring packets, {} holds",
             shared.cycles.load(Ordering::Relaxed),
             self.cycle.conditions().summary(),
-            self.link.skipped(),
+            self.cycle.counters().superseded,
+            self.link.overflow(),
             self.cycle.session().counters().lost,
             self.cycle.counters().holds,
         )

@@ -404,26 +404,34 @@ fn loop_stats_report_receive_to_send_period_and_jitter() {
 }
 
 #[test]
-fn the_link_returns_only_the_newest_queued_datagram_of_the_robot() {
+fn the_link_returns_the_robots_queued_datagrams_in_arrival_order_up_to_its_batch() {
     let robot = UdpSocket::bind("127.0.0.1:0").unwrap();
     let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut link =
         FriLink::bind("127.0.0.1:0".parse().unwrap(), robot.local_addr().unwrap()).unwrap();
     let to = link.local_address().unwrap();
-    assert!(link.receive_newest(1).unwrap().is_none());
-    for i in 0..5u8 {
+    assert!(link.receive_batch(1).unwrap().is_empty());
+    let sent = BATCH_DATAGRAMS as u8 + 3;
+    for i in 0..sent {
         robot.send_to(&[i; 3], to).unwrap();
     }
-    stranger.send_to(&[9; 3], to).unwrap();
+    stranger.send_to(&[99; 3], to).unwrap();
     std::thread::sleep(std::time::Duration::from_millis(20));
-    assert_eq!(link.receive_newest(100).unwrap().unwrap(), &[4, 4, 4]);
-    assert_eq!(link.skipped(), 4);
+    let got: Vec<u8> = link
+        .receive_batch(100)
+        .unwrap()
+        .iter()
+        .map(|d| d[0])
+        .collect();
+    let newest: Vec<u8> = (3..sent).collect();
+    assert_eq!(got, newest, "the newest {BATCH_DATAGRAMS}, oldest first");
+    assert_eq!(link.overflow(), 3);
     assert_eq!(link.foreign(), 1);
     assert_eq!(link.first_foreign(), stranger.local_addr().ok());
     stranger.send_to(&[8; 3], to).unwrap();
     std::thread::sleep(std::time::Duration::from_millis(20));
     assert!(
-        link.receive_newest(100).unwrap().is_none(),
+        link.receive_batch(100).unwrap().is_empty(),
         "a stranger only"
     );
     link.reply(b"ok").unwrap();
@@ -433,4 +441,53 @@ fn the_link_returns_only_the_newest_queued_datagram_of_the_robot() {
         .unwrap();
     let (n, _) = robot.recv_from(&mut buffer).unwrap();
     assert_eq!(&buffer[..n], b"ok");
+}
+
+#[test]
+fn a_receive_answers_its_newest_fresh_message_whatever_the_arrival_order() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    let state = SessionState::MonitoringReady;
+    cycle
+        .on_datagram(&monitoring(10, state, &HOME), MS, &mut out)
+        .unwrap();
+    let reflected = |output: &CycleOutput, out: &FriBuffer| {
+        let len = output.reply_len.expect("a reply");
+        CommandMessage::decode(&out[..len])
+            .unwrap()
+            .header
+            .reflected_sequence_counter
+    };
+    // 12 overtook 11: 12 is answered, 11 is counted as reordered.
+    let (m11, m12) = (monitoring(11, state, &HOME), monitoring(12, state, &HOME));
+    let output = cycle
+        .on_datagrams([m12.as_slice(), m11.as_slice()], 2 * MS, &mut out)
+        .unwrap();
+    assert_eq!(reflected(&output, &out), 12);
+    assert_eq!(cycle.conditions().get(LinkCondition::Reordered), 1);
+    // A backlog of 13 and 14 behind a damaged datagram: 14 is answered, 13 superseded.
+    let lost = cycle.session().counters().lost;
+    let (m13, m14) = (monitoring(13, state, &HOME), monitoring(14, state, &HOME));
+    let output = cycle
+        .on_datagrams(
+            [&m13[..m13.len() / 2], m13.as_slice(), m14.as_slice()],
+            3 * MS,
+            &mut out,
+        )
+        .unwrap();
+    assert_eq!(reflected(&output, &out), 14);
+    assert_eq!(cycle.counters().superseded, 1);
+    assert_eq!(cycle.conditions().get(LinkCondition::Truncated), 1);
+    assert_eq!(
+        cycle.session().counters().lost,
+        lost,
+        "13 was received, not lost"
+    );
+    // Only outdated datagrams: no reply, the error of the last.
+    assert_eq!(
+        cycle
+            .on_datagrams([m14.as_slice(), m12.as_slice()], 4 * MS, &mut out)
+            .unwrap_err(),
+        CycleError::NotFresh
+    );
 }

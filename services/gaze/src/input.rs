@@ -94,8 +94,9 @@ impl UdpInput {
         self.socket.local_addr()
     }
 
-    /// Reads every queued datagram through `ingest` into `points`, stamping each with
-    /// `now_ns()` at arrival; each refused datagram or socket error goes to `problem`.
+    /// Reads the queued datagrams, at most [`DATAGRAMS_PER_POLL`], through `ingest` into
+    /// `points`, stamping each with `now_ns()` at arrival; each refused datagram or socket
+    /// error goes to `problem`.
     pub fn poll(
         &mut self,
         ingest: &mut GazeIngest,
@@ -103,7 +104,7 @@ impl UdpInput {
         points: &mut Vec<GazePoint>,
         mut problem: impl FnMut(UdpProblem),
     ) {
-        loop {
+        for _ in 0..DATAGRAMS_PER_POLL {
             match self.receive() {
                 Ok(len) => {
                     if let Err(e) = ingest.ingest_datagram(&self.buffer[..len], now_ns(), points) {
@@ -122,6 +123,11 @@ impl UdpInput {
         }
     }
 }
+
+/// Most datagrams one poll reads: a flood faster than the service parses must not keep its
+/// work loop from returning (and from sending heartbeats); what is left stays queued in the
+/// socket, and what overflows it is counted by the kernel (`kernel_drops`).
+pub const DATAGRAMS_PER_POLL: usize = 4096;
 
 impl UdpInput {
     /// One datagram into the buffer; its length. Takes the kernel's drop count along.

@@ -1,11 +1,12 @@
 //! The history as a [`Service`]: every gaze heatmap, with the masks that arrived before it,
-//! becomes one window. Bad input is counted in the assembler and reported rate-limited.
+//! enters the window; each step publishes the window of the newest heatmap (the ones it
+//! supersedes are counted). Bad input is counted in the assembler and reported rate-limited.
 
 use russ_core::latency::LatencyRecorder;
-use russ_core::{Stage, monotonic_ns};
+use russ_core::{Stage, Trace, monotonic_ns};
 use russ_ipc::{ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, channels};
 use russ_perception::HistorySection;
-use russ_perception::history::{AssembleError, Stats, WindowAssembler, WindowSizes};
+use russ_perception::history::{AssembleError, Stats, WindowAssembler, WindowInfo, WindowSizes};
 use russ_service::{Context, Reporter, STEP_WAIT, Service, Step};
 
 russ_service::sections! {
@@ -33,6 +34,8 @@ pub struct HistoryService {
     windows: SlicePublisher<channels::HistoryWindows>,
     latency: LatencyRecorder,
     reporter: Reporter,
+    /// Heatmaps whose window was not published because a newer one was queued behind them.
+    windows_superseded: u64,
 }
 
 impl Service for HistoryService {
@@ -74,10 +77,15 @@ impl Service for HistoryService {
             windows,
             latency: LatencyRecorder::new(ctx.budget_ns()),
             reporter: Reporter::default(),
+            windows_superseded: 0,
         })
     }
 
     fn step(&mut self, _ctx: &mut Context) -> Result<Step, ServiceError> {
+        // Every queued heatmap goes into the rings, but only the newest one's window is
+        // published: the estimator takes the newest window anyway, and publishing one window
+        // per heatmap would let a backlog keep this loop from returning (and from beating).
+        let mut newest = None;
         loop {
             let heatmap = match self.heatmaps.receive() {
                 Ok(Some(heatmap)) => heatmap,
@@ -92,36 +100,17 @@ impl Service for HistoryService {
             self.take_masks();
             let mut trace = heatmap.header().trace;
             trace.set_received(Stage::History, received_ns);
-            let info = match self.assembler.add_heatmap(trace.seq, heatmap.payload()) {
-                Ok(info) => info,
-                Err(e) => {
-                    self.reporter.warn("heatmap", e);
-                    continue;
+            match self.assembler.add_heatmap(trace.seq, heatmap.payload()) {
+                Ok(info) => {
+                    if newest.replace((trace, info)).is_some() {
+                        self.windows_superseded += 1;
+                    }
                 }
-            };
-            drop(heatmap);
-            let missing = self.assembler.counters().missing_masks;
-            let (frames, side) = (self.frames, self.side);
-            let assembler = &self.assembler;
-            let mut written = Ok(());
-            let sent = self.windows.publish(|header, payload| {
-                // The sizes were checked when the assembler and the channel were made.
-                written = assembler.write_window(payload);
-                trace.set_done(Stage::History, monotonic_ns());
-                header.trace = trace;
-                header.frames = frames;
-                header.width = side;
-                header.height = side;
-                header.filled = info.filled as u32;
-                header.missing_masks = missing;
-            });
-            if let Err(e) = written {
-                self.reporter.warn("window", e);
+                Err(e) => self.reporter.warn("heatmap", e),
             }
-            match sent {
-                Ok(_) => self.latency.record_stage(Stage::History, &trace),
-                Err(e) => self.reporter.warn("window publish", e),
-            }
+        }
+        if let Some((trace, info)) = newest {
+            self.publish(trace, info);
         }
         self.take_masks();
         self.heatmaps.wait(STEP_WAIT);
@@ -138,6 +127,32 @@ impl Service for HistoryService {
 }
 
 impl HistoryService {
+    /// Publishes the window that ends with the heatmap of `trace`.
+    fn publish(&mut self, mut trace: Trace, info: WindowInfo) {
+        let missing = self.assembler.counters().missing_masks;
+        let (frames, side) = (self.frames, self.side);
+        let assembler = &self.assembler;
+        let mut written = Ok(());
+        let sent = self.windows.publish(|header, payload| {
+            // The sizes were checked when the assembler and the channel were made.
+            written = assembler.write_window(payload);
+            trace.set_done(Stage::History, monotonic_ns());
+            header.trace = trace;
+            header.frames = frames;
+            header.width = side;
+            header.height = side;
+            header.filled = info.filled as u32;
+            header.missing_masks = missing;
+        });
+        if let Err(e) = written {
+            self.reporter.warn("window", e);
+        }
+        match sent {
+            Ok(_) => self.latency.record_stage(Stage::History, &trace),
+            Err(e) => self.reporter.warn("window publish", e),
+        }
+    }
+
     /// Stores every queued mask in the assembler.
     fn take_masks(&mut self) {
         loop {
@@ -160,6 +175,10 @@ impl HistoryService {
     fn stats(&self) -> Stats<'_> {
         let receive_errors =
             self.reporter.count("heatmap receive") + self.reporter.count("mask receive");
-        Stats(&self.assembler, receive_errors)
+        Stats {
+            assembler: &self.assembler,
+            receive_errors,
+            windows_superseded: self.windows_superseded,
+        }
     }
 }

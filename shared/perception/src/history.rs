@@ -238,18 +238,25 @@ impl WindowAssembler {
 }
 
 /// The service's statistics line (printed periodically and at exit).
-pub struct Stats<'a>(pub &'a WindowAssembler, pub u64);
+pub struct Stats<'a> {
+    pub assembler: &'a WindowAssembler,
+    /// Receive errors of the service's two subscribers.
+    pub receive_errors: u64,
+    /// Heatmaps whose window the service did not publish because a newer one was queued.
+    pub windows_superseded: u64,
+}
 
 impl fmt::Display for Stats<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let c = self.0.counters();
-        let r = self.0.ring_counters();
+        let c = self.assembler.counters();
+        let r = self.assembler.ring_counters();
         write!(
             f,
-            "history counters: windows={} masks={} missing_masks={} masks_bad_length={} \
+            "history counters: windows={} windows_superseded={} masks={} missing_masks={} masks_bad_length={} \
              duplicates={} out_of_order={} heatmaps_bad_length={} gap_frames={} resets={} \
              sequence_restarts={} receive_errors={}",
             c.windows,
+            self.windows_superseded,
             c.masks,
             c.missing_masks,
             c.masks_bad_length,
@@ -259,7 +266,7 @@ impl fmt::Display for Stats<'_> {
             r.gap_frames_inserted,
             r.resets,
             c.sequence_restarts,
-            self.1,
+            self.receive_errors,
         )
     }
 }
