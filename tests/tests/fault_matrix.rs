@@ -72,16 +72,65 @@ fn running_pid(service: &Value) -> Option<u32> {
         .flatten()
 }
 
-/// Follows the robot states: the phase and the largest step of the commanded joints between
-/// two consecutive FRI cycles, as a fraction of each joint's velocity limit per cycle.
+/// Follows the robot states: the phase, the largest step of the commanded joints between two
+/// consecutive FRI cycles, as a fraction of each joint's velocity limit per cycle, and what
+/// moved while vision was stale in the scan phase.
 struct Commands {
     states: ValueSubscriber<channels::RobotStates>,
     last: Option<RobotState>,
     largest_step: f64,
     phase: Option<ScanPhase>,
+    /// The first state of the current stretch of stale vision while scanning, commanding.
+    stale_from: Option<RobotState>,
+    stale: Stale,
 }
 
+/// What the probe did while vision was stale in the scan phase (the controller must hold x, y
+/// and the rotation, and keep the force).
+#[derive(Debug, Default)]
+struct Stale {
+    states: u64,
+    /// Largest advance along the scan and largest x or y movement within one stretch, m.
+    advanced_m: f64,
+    moved_m: f64,
+    /// Largest turn within one stretch, rad.
+    turned_rad: f64,
+    /// Largest distance of the force from its set point, as a fraction of the set point.
+    force_off: f64,
+}
+
+/// The end-to-end budget (`system.budget_ms` of `config/sim.toml`), ns.
+const BUDGET_NS: u64 = 36_000_000;
+
 impl Commands {
+    fn follow_stale(&mut self, state: &RobotState) {
+        let stale = state.vision_age_ns > BUDGET_NS
+            && state.session_state == 4
+            && ScanPhase::from_code(state.scan_state) == Some(ScanPhase::Scan);
+        if !stale {
+            self.stale_from = None;
+            return;
+        }
+        let from = *self.stale_from.get_or_insert(*state);
+        let s = &mut self.stale;
+        s.states += 1;
+        s.advanced_m = s.advanced_m.max((state.scanned_m - from.scanned_m).abs());
+        for axis in 0..2 {
+            let moved = state.probe_pose.position_m[axis] - from.probe_pose.position_m[axis];
+            s.moved_m = s.moved_m.max(moved.abs());
+        }
+        let (a, b) = (
+            state.probe_pose.orientation_xyzw,
+            from.probe_pose.orientation_xyzw,
+        );
+        let dot: f64 = (0..4).map(|i| a[i] * b[i]).sum();
+        s.turned_rad = s.turned_rad.max(2.0 * dot.abs().min(1.0).acos());
+        let setpoint = state.force_setpoint_n.max(1e-9);
+        s.force_off = s
+            .force_off
+            .max((state.force_z_n - setpoint).abs() / setpoint);
+    }
+
     fn poll(&mut self) {
         while let Some(state) = self.states.receive().expect("robot states") {
             if let Some(last) = &self.last
@@ -99,6 +148,7 @@ impl Commands {
                 }
             }
             self.phase = ScanPhase::from_code(state.scan_state);
+            self.follow_stale(&state);
             self.last = Some(state);
         }
     }
@@ -140,6 +190,8 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
         last: None,
         largest_step: 0.0,
         phase: None,
+        stale_from: None,
+        stale: Stale::default(),
     };
     let deadline = Instant::now() + Duration::from_secs(60);
     while !matches!(commands.phase, Some(ScanPhase::Contact | ScanPhase::Scan)) {
@@ -210,6 +262,29 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
     eprintln!(
         "largest commanded joint step between consecutive cycles: {:.3} of the velocity limit",
         commands.largest_step
+    );
+    let stale = &commands.stale;
+    eprintln!("while vision was stale in the scan: {stale:?}");
+    // Killing the grabber or the segmenter stops the masks for longer than the budget.
+    assert!(
+        stale.states > 100,
+        "vision was never stale while scanning: {stale:?}"
+    );
+    assert!(
+        stale.advanced_m < 1e-6,
+        "the scan advanced on stale vision: {stale:?}"
+    );
+    assert!(
+        stale.moved_m < 5e-4,
+        "the probe moved in x or y on stale vision: {stale:?}"
+    );
+    assert!(
+        stale.turned_rad < 1f64.to_radians(),
+        "the probe turned on stale vision: {stale:?}"
+    );
+    assert!(
+        stale.force_off < 0.5,
+        "the force was not kept on stale vision: {stale:?}"
     );
     // The controller's guard allows 0.9 of each joint's velocity limit per cycle.
     assert!(

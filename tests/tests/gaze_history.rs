@@ -257,3 +257,56 @@ fn a_restarted_history_service_fills_again_from_empty() {
     drop(reader);
     cleanup(&domain);
 }
+
+#[test]
+fn gaze_silence_is_stated_in_heatmaps_and_windows_and_ends_with_the_next_sample() {
+    let domain = unique_domain("silence");
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let config = write_config(
+        dir.path(),
+        &format!("source = \"udp\"\nudp_bind = \"127.0.0.1:{port}\"\nsilence_ms = 300"),
+    );
+    let gaze = service("russ-gaze", &config, &domain);
+    gaze.expect_line(WAIT, "listening", |l| l.contains("listening"));
+    let _history = service("russ-history", &config, &domain);
+    let heatmaps = gaze_peer(&["heatmaps", &domain, SIDE]);
+    heatmaps.expect_line(WAIT, "ready", |l| l == "ready");
+    let windows = gaze_peer(&["windows", &domain, SIDE, FRAMES]);
+    windows.expect_line(WAIT, "ready", |l| l == "ready");
+    let _frames = gaze_peer(&["frames", &domain, "64", "33"]);
+    let silent = |l: &str| field(l, "silent") == 1;
+    // No tracker yet: silent from the first heatmap on, and the history's windows say so.
+    let first = heatmaps.expect_line(WAIT, "a heatmap", |l| l.starts_with("heatmap "));
+    assert!(silent(&first), "{first}");
+    windows.expect_line(WAIT, "a silent window", |l| is_window(l) && silent(l));
+
+    let mut tracker = Tracker {
+        socket: UdpSocket::bind("127.0.0.1:0").unwrap(),
+        target: format!("127.0.0.1:{port}"),
+        sequence: 0,
+    };
+    let until = Instant::now() + Duration::from_millis(800);
+    while Instant::now() < until {
+        let d = tracker.datagram(&[Tracker::sample([0.5, 0.5])]);
+        tracker.send(&d);
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    heatmaps.expect_line(WAIT, "a heatmap with gaze present", |l| {
+        l.starts_with("heatmap ") && !silent(l)
+    });
+    windows.expect_line(WAIT, "a window with gaze present", |l| {
+        is_window(l) && !silent(l)
+    });
+    // The tracker stops: 300 ms later the heatmaps and windows are silent again.
+    heatmaps.expect_line(WAIT, "silent again", |l| {
+        l.starts_with("heatmap ") && silent(l)
+    });
+    windows.expect_line(WAIT, "a silent window again", |l| is_window(l) && silent(l));
+
+    gaze.signal(libc::SIGTERM);
+    let counters = gaze.expect_line(WAIT, "final counters", |l| l.starts_with("gaze counters:"));
+    assert_eq!(fields(&counters)["silences"], 2, "{counters}");
+    drop((heatmaps, windows));
+    cleanup(&domain);
+}

@@ -30,8 +30,9 @@ fn grabber(config: &Path, domain: &str) -> Peer {
     Peer::spawn(cmd)
 }
 
-/// A grabber replaying, at 50 Hz and looping, a folder of uniform 32 x 32 PNGs (upscaled to
-/// 64 x 64 by the grabber), with a subscriber to its frames.
+/// A grabber replaying, at 50 Hz and looping (or, from `start_with`, as its keys say), a folder
+/// of uniform 32 x 32 PNGs (upscaled to 64 x 64 by the grabber), with a subscriber to its
+/// frames.
 struct ReplayGrabber {
     _dir: tempfile::TempDir,
     _ipc: Ipc,
@@ -42,6 +43,16 @@ struct ReplayGrabber {
 
 impl ReplayGrabber {
     fn start(tag: &str, levels: &[(&str, u8)]) -> ReplayGrabber {
+        Self::start_with(tag, levels, "", true)
+    }
+
+    /// `grabber` adds lines to `[grabber]`.
+    fn start_with(
+        tag: &str,
+        levels: &[(&str, u8)],
+        grabber_keys: &str,
+        looping: bool,
+    ) -> ReplayGrabber {
         let dir = tempfile::tempdir().unwrap();
         let frames_dir = dir.path().join("frames");
         std::fs::create_dir(&frames_dir).unwrap();
@@ -59,7 +70,8 @@ impl ReplayGrabber {
             .subscriber::<channels::Frames>(Shape::image(SIZE, SIZE))
             .unwrap();
         let body = format!(
-            "source = \"replay\"\n[grabber.replay]\ndir = \"{}\"\nrate_hz = 50\nlooping = true",
+            "source = \"replay\"\n{grabber_keys}\n[grabber.replay]\ndir = \"{}\"\nrate_hz = 50\n\
+             looping = {looping}",
             frames_dir.display()
         );
         let peer = grabber(&config(dir.path(), &domain, &body), &domain);
@@ -263,4 +275,32 @@ fn a_missing_v4l2_device_is_refused_with_its_path() {
         err.contains("/dev/video-russ-test-missing") && err.contains("cannot open"),
         "{err}"
     );
+}
+
+#[test]
+fn a_stalled_frame_source_is_reported_as_such_and_counted() {
+    let replay = ReplayGrabber::start_with(
+        "grabstall",
+        &[("a.png", 90), ("b.png", 100), ("c.png", 110)],
+        "stall_ms = 200",
+        false,
+    );
+    let (peer, d, sub) = (replay.peer, replay.domain, replay.frames);
+    // Three frames, then none: a stall, named with its cause.
+    let line = peer.expect_line(WAIT, "the stall warning", |l| {
+        l.contains("frame source stalled")
+    });
+    assert!(line.contains("the replay has ended"), "{line}");
+    std::thread::sleep(Duration::from_millis(500));
+    peer.signal(libc::SIGTERM);
+    let line = peer.expect_line(WAIT, "the counters at stop", |l| {
+        l.contains("grabber counters:")
+    });
+    assert!(line.contains("frames=3 "), "{line}");
+    assert!(
+        line.ends_with("stalls=1"),
+        "one stall, counted once: {line}"
+    );
+    drop(sub);
+    stop(peer, &d);
 }

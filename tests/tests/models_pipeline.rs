@@ -102,6 +102,28 @@ fn segmenter_without_attention_still_publishes_marked_stale() {
 }
 
 #[test]
+fn frames_whose_header_says_another_size_are_refused_by_name_and_the_rest_segmented() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = models_dir().join("manifest.toml");
+    let cfg = config(dir.path(), &manifest, "attention_wait_ms = 0");
+    let domain = unique_domain("badsize");
+    let svc = service("russ-segmenter", &cfg, &domain);
+    let feeder = peer(&["frames", "bad-size"], &domain);
+    svc.expect_line(WAIT, "the refusal", |l| {
+        l.contains("says 128x256 px, the config 256x256 px")
+    });
+    for _ in 0..6 {
+        let line = feeder.expect_line(WAIT, "a mask", |l| l.starts_with("mask "));
+        assert_ne!(
+            field(&line, "seq") as u64 % 3,
+            0,
+            "a mask of a refused frame: {line}"
+        );
+    }
+    stop(svc, "russ-segmenter");
+}
+
+#[test]
 fn segmenter_baseline_runs_without_attention_input() {
     let dir = tempfile::tempdir().unwrap();
     let manifest = models_dir().join("manifest.toml");

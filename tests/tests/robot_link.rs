@@ -5,7 +5,9 @@
 
 use russ_core::Trace;
 use russ_core::messages::LinkHealth;
-use russ_core::messages::{ProbeTruth, RobotState, ScanRequest, TargetVessel, VesselMaskHeader};
+use russ_core::messages::{
+    GazePresence, ProbeTruth, RobotState, ScanRequest, TargetVessel, VesselMaskHeader,
+};
 use russ_ipc::{Domain, Ipc, ValueSubscriber, channels};
 use russ_robot::control::ScanPhase;
 use russ_robot::fri::{FRI_MAX_MESSAGE_BYTES, FriBuffer, MonitoringMessage, SessionState};
@@ -328,17 +330,25 @@ fn a_stranger_ahead_of_the_robot_cannot_take_over_the_link() {
 }
 
 /// Publishes a mask with a centred target, captured now, about every 30 ms until dropped: the
-/// vision a scan needs to advance.
+/// vision a scan needs to advance. Its gaze presence says silent while `set_silent(true)`.
 struct CentredMasks {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    silent: std::sync::Arc<std::sync::atomic::AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl CentredMasks {
+    fn set_silent(&self, silent: bool) {
+        self.silent
+            .store(silent, std::sync::atomic::Ordering::Relaxed);
+    }
+
     fn start(domain: &str) -> CentredMasks {
         use std::sync::atomic::Ordering;
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = std::sync::Arc::clone(&stop);
+        let silent = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let silent_flag = std::sync::Arc::clone(&silent);
         let domain = domain.to_string();
         let thread = std::thread::spawn(move || {
             let ipc = Ipc::open("mask-feeder", &Domain::new(&domain).unwrap()).unwrap();
@@ -346,7 +356,17 @@ impl CentredMasks {
                 .publisher::<channels::Masks>(russ_ipc::Shape::image(128, 128))
                 .unwrap();
             let mut seq = 0;
+            let started = Instant::now();
             while !flag.load(Ordering::Relaxed) {
+                let silent = silent_flag.load(Ordering::Relaxed);
+                let gaze = GazePresence {
+                    silent_for_ns: if silent {
+                        started.elapsed().as_nanos() as u64
+                    } else {
+                        10_000_000
+                    },
+                    silent: u8::from(silent),
+                };
                 masks
                     .publish(|header, mask| {
                         mask.fill(0);
@@ -358,6 +378,7 @@ impl CentredMasks {
                                 found: 1,
                                 ..TargetVessel::default()
                             },
+                            gaze,
                             ..VesselMaskHeader::default()
                         };
                     })
@@ -368,6 +389,7 @@ impl CentredMasks {
         });
         CentredMasks {
             stop,
+            silent,
             thread: Some(thread),
         }
     }
@@ -462,4 +484,126 @@ fn a_scan_interrupted_by_a_controller_restart_resumes_where_it_was_without_a_jum
     );
     controller.signal(libc::SIGTERM);
     Domain::new(&domain).unwrap().remove_leftover_files();
+}
+
+/// Every state published within `duration`.
+fn states_for(
+    states: &ValueSubscriber<channels::RobotStates>,
+    duration: Duration,
+) -> Vec<RobotState> {
+    let end = Instant::now() + duration;
+    let mut seen = Vec::new();
+    while Instant::now() < end {
+        while let Some(state) = states.receive().expect("receive state") {
+            seen.push(state);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    seen
+}
+
+/// robot-sim, a controller with `controller` lines in its config, centred masks and a node
+/// on the rig's domain (the config file must live as long as the processes).
+fn scanning_rig(
+    tag: &str,
+    controller: &str,
+) -> (Peer, Peer, CentredMasks, Ipc, tempfile::NamedTempFile) {
+    let (client, robot) = (free_udp_port(), free_udp_port());
+    let config = fri_link_config(client, robot, controller, "");
+    let domain = unique_domain(tag);
+    let robot_sim = spawn(&config, &domain, "russ-robot-sim");
+    let controller = spawn(&config, &domain, "russ-controller");
+    let masks = CentredMasks::start(&domain);
+    let ipc = Ipc::open("robot-link-test", &Domain::new(&domain).unwrap()).unwrap();
+    (robot_sim, controller, masks, ipc, config)
+}
+
+#[test]
+fn gaze_silence_pauses_the_scan_holding_x_y_and_rotation_with_the_force_kept() {
+    let (robot_sim, _controller, masks, ipc, _config) =
+        scanning_rig("silence", "autostart_scan = true");
+    let states = ipc.value_subscriber::<channels::RobotStates>().unwrap();
+    wait_for_state(&states, Duration::from_secs(30), "3 mm scanned", |s| {
+        phase(s) == Some(ScanPhase::Scan) && s.scanned_m > 0.003
+    });
+    masks.set_silent(true);
+    let first = wait_for_state(&states, Duration::from_secs(5), "gaze silent", |s| {
+        s.gaze_silent == 1
+    });
+    // What was moving when the silence reached the controller has stopped within a cycle or
+    // two; from then on nothing but the force moves.
+    std::thread::sleep(Duration::from_millis(100));
+    let held = states_for(&states, Duration::from_millis(1500));
+    assert!(held.len() > 100, "{} states in 1.5 s", held.len());
+    let start = held[0];
+    for s in &held {
+        assert_eq!(s.gaze_silent, 1);
+        assert_eq!(phase(s), Some(ScanPhase::Scan));
+        assert!(
+            (s.scanned_m - start.scanned_m).abs() < 1e-5,
+            "scanned {} -> {} m while paused",
+            start.scanned_m,
+            s.scanned_m
+        );
+        for axis in 0..2 {
+            let moved = s.probe_pose.position_m[axis] - start.probe_pose.position_m[axis];
+            assert!(
+                moved.abs() < 2e-4,
+                "probe moved {moved} m along axis {axis} while paused"
+            );
+        }
+        let q = (
+            s.probe_pose.orientation_xyzw,
+            start.probe_pose.orientation_xyzw,
+        );
+        let dot: f64 = (0..4).map(|i| q.0[i] * q.1[i]).sum();
+        assert!(
+            dot.abs() > (0.5f64.to_radians() / 2.0).cos(),
+            "probe turned while paused"
+        );
+    }
+    let mean_force = held.iter().map(|s| s.force_z_n).sum::<f64>() / held.len() as f64;
+    assert!(
+        (mean_force - start.force_setpoint_n).abs() <= 0.15 * start.force_setpoint_n,
+        "force {mean_force:.2} N while paused, set point {} N",
+        start.force_setpoint_n
+    );
+    eprintln!(
+        "paused at {:.2} mm ({:.2} mm when the silence arrived), force {mean_force:.2} N",
+        start.scanned_m * 1e3,
+        first.scanned_m * 1e3
+    );
+    masks.set_silent(false);
+    wait_for_state(&states, Duration::from_secs(10), "scanning again", |s| {
+        s.gaze_silent == 0 && s.scanned_m > start.scanned_m + 0.002
+    });
+    let ratio = largest_command_step(&robot_sim);
+    assert!(
+        ratio <= 0.9 + 1e-6,
+        "largest command step {ratio} of the limit"
+    );
+}
+
+#[test]
+fn with_keep_target_the_scan_goes_on_through_gaze_silence() {
+    let (robot_sim, _controller, masks, ipc, _config) = scanning_rig(
+        "keeptgt",
+        "autostart_scan = true\non_gaze_silence = \"keep-target\"",
+    );
+    masks.set_silent(true);
+    let states = ipc.value_subscriber::<channels::RobotStates>().unwrap();
+    let scanning = wait_for_state(&states, Duration::from_secs(30), "scanning", |s| {
+        phase(s) == Some(ScanPhase::Scan) && s.gaze_silent == 1
+    });
+    wait_for_state(
+        &states,
+        Duration::from_secs(10),
+        "3 mm more in silence",
+        |s| s.gaze_silent == 1 && s.scanned_m > scanning.scanned_m + 0.003,
+    );
+    let ratio = largest_command_step(&robot_sim);
+    assert!(
+        ratio <= 0.9 + 1e-6,
+        "largest command step {ratio} of the limit"
+    );
 }

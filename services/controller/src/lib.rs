@@ -26,7 +26,10 @@
 use hdrhistogram::Histogram;
 use russ_core::clock::{Stage, Trace};
 use russ_core::latency::{LatencyRow, LatencySnapshot, fixed_name};
-use russ_core::messages::{LINK_CONDITION_SLOTS, Pose, RobotState, ScanRequest, VesselMaskHeader};
+use russ_core::messages::{
+    GazePresence, LINK_CONDITION_SLOTS, Pose, RobotState, ScanRequest, VesselMaskHeader,
+};
+use russ_robot::config::GazeSilenceAction;
 use russ_robot::control::{ControlParams, Controller, RobotMeasurement, ScanPhase, VisionInput};
 use russ_robot::fri::{
     CommandData, CommandMessage, FriBuffer, FriError, Joints, MonitoringMessage, SessionState,
@@ -253,6 +256,8 @@ pub struct CycleCounters {
     pub masks_not_commanding: u64,
     /// Fresh monitoring messages not answered because a newer one came in the same receive.
     pub superseded: u64,
+    /// Cycles of the scan phase paused because the operator's gaze was silent.
+    pub gaze_silence_holds: u64,
 }
 
 /// One FRI cycle of the client: decode, session, controller, reply.
@@ -278,6 +283,10 @@ pub struct ControlCycle {
     /// The decoding error of each condition's first occurrence, for the log.
     first_errors: [Option<FriError>; LINK_CONDITION_SLOTS],
     counters: CycleCounters,
+    /// The newest mask's gaze presence.
+    gaze: GazePresence,
+    /// `robot.controller.on_gaze_silence = "pause"`.
+    pause_in_gaze_silence: bool,
 }
 
 /// What one fresh message allows the controller to do.
@@ -302,6 +311,8 @@ impl ControlCycle {
             mask_unused: false,
             commanding: false,
             resumable_m: None,
+            gaze: GazePresence::default(),
+            pause_in_gaze_silence: true,
             last_command: None,
             last_measured: [0.0; 7],
             last_torque: [0.0; 7],
@@ -313,6 +324,17 @@ impl ControlCycle {
 
     /// A new mask arrived (the newest one wins; one that gave no command yet is counted as
     /// dropped, superseded or not commanding).
+    /// Pauses the scan while the gaze is silent, or goes on ([`GazeSilenceAction`]).
+    pub fn with_gaze_silence(mut self, action: GazeSilenceAction) -> Self {
+        self.pause_in_gaze_silence = action == GazeSilenceAction::Pause;
+        self
+    }
+
+    /// The gaze presence of the newest mask.
+    pub fn set_gaze(&mut self, gaze: GazePresence) {
+        self.gaze = gaze;
+    }
+
     pub fn set_mask(&mut self, mask: Option<MaskInput>) {
         if self.mask_unused {
             if self.commanding {
@@ -477,7 +499,14 @@ impl ControlCycle {
         received_ns: u64,
         out: &mut FriBuffer,
     ) -> Result<CycleOutput, CycleError> {
-        let vision = self.mask.as_ref().map(|m| &m.vision);
+        let paused = self.pause_in_gaze_silence
+            && self.gaze.silent != 0
+            && self.controller.phase() == ScanPhase::Scan;
+        if paused {
+            self.counters.gaze_silence_holds += 1;
+        }
+        // Paused, the scan holds as on stale vision: x, y and the rotation, the force kept.
+        let vision = self.mask.as_ref().map(|m| &m.vision).filter(|_| !paused);
         let fresh_vision = vision
             .is_some_and(|v| received_ns.saturating_sub(v.capture_ns) <= self.params_budget_ns);
         let action = Self::action(message);
@@ -606,6 +635,8 @@ impl ControlCycle {
             vision_age_ns: self.mask.as_ref().map_or(u64::MAX, |m| {
                 received_ns.saturating_sub(m.vision.capture_ns)
             }),
+            gaze_silent_for_ns: self.gaze.silent_for_ns,
+            gaze_silent: self.gaze.silent,
             lost_packets: self.session.counters().lost,
             guard_interventions: counters.velocity_clamps
                 + counters.position_limit_clamps

@@ -17,8 +17,8 @@ use crate::{ControlCycle, FriLink, MaskInput, Telemetry};
 use crossbeam_channel::{Sender, TrySendError};
 use crossbeam_utils::atomic::AtomicCell;
 use russ_core::clock::Stage;
-use russ_core::messages::LINK_CONDITION_SLOTS;
 use russ_core::messages::ScanRequest;
+use russ_core::messages::{GazePresence, LINK_CONDITION_SLOTS};
 use russ_core::monotonic_ns;
 use russ_robot::config::{LinkAddressError, RealtimeMode, RobotSection};
 use russ_robot::fri::{FRI_MAX_MESSAGE_BYTES, FriBuffer};
@@ -33,6 +33,8 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
 pub struct MaskSlot {
     pub generation: u64,
     pub mask: Option<MaskInput>,
+    /// The mask's gaze presence (a mask without a target has one too).
+    pub gaze: GazePresence,
 }
 
 /// State shared between the 1 kHz thread and the telemetry thread, all lock-free.
@@ -84,10 +86,14 @@ impl LoopShared {
     /// loop never took that one from the slot. (A loop that loads the old mask between this
     /// load and store, and marks it taken after the check, has it counted twice: at most one
     /// frame of the account, against a compare-and-swap in the 1 kHz thread.)
-    pub fn publish_mask(&self, mask: Option<MaskInput>) -> Option<MaskInput> {
+    pub fn publish_mask(&self, mask: Option<MaskInput>, gaze: GazePresence) -> Option<MaskInput> {
         let previous = self.mask.load();
         let generation = previous.generation + 1;
-        self.mask.store(MaskSlot { generation, mask });
+        self.mask.store(MaskSlot {
+            generation,
+            mask,
+            gaze,
+        });
         let taken = self.mask_taken.load(Ordering::Acquire);
         previous.mask.filter(|_| previous.generation > taken)
     }
@@ -125,7 +131,8 @@ impl RtLoop {
         Ok(RtLoop {
             link,
             robot: peer,
-            cycle: ControlCycle::new(robot.control.clone()),
+            cycle: ControlCycle::new(robot.control.clone())
+                .with_gaze_silence(robot.controller.on_gaze_silence),
             receive_timeout_ms: robot.link.receive_timeout_ms as i32,
             realtime: robot.controller.realtime,
             realtime_priority: robot.controller.realtime_priority,
@@ -196,6 +203,7 @@ impl RtLoop {
             if slot.generation != mask_generation {
                 mask_generation = slot.generation;
                 self.cycle.set_mask(slot.mask);
+                self.cycle.set_gaze(slot.gaze);
                 shared.mask_taken.store(mask_generation, Ordering::Release);
             }
             let result = self.cycle.on_datagrams(batch.iter(), received_ns, &mut out);

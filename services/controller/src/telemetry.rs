@@ -9,10 +9,11 @@ use crate::{LoopStats, MaskInput, Telemetry};
 use crossbeam_channel::Receiver;
 use russ_config::Common;
 use russ_core::latency::{DropReason, LatencyRecorder, format_table};
-use russ_core::messages::{LINK_CONDITION_SLOTS, LinkHealth, ScanRequest};
+use russ_core::messages::{GazePresence, LINK_CONDITION_SLOTS, LinkHealth, ScanRequest};
 use russ_ipc::{
     ChannelOpenError, Ipc, Shape, SliceSubscriber, ValuePublisher, ValueSubscriber, channels,
 };
+use russ_robot::config::GazeSilenceAction;
 use russ_robot::config::RobotSection;
 use russ_robot::control::ScanPhase;
 use russ_robot::link::LinkConditionCounts;
@@ -44,6 +45,9 @@ pub struct TelemetryThread {
     /// A previous controller's interrupted scan waits for `russ scan resume`.
     resumable: bool,
     next_report_ns: u64,
+    on_gaze_silence: GazeSilenceAction,
+    /// The newest mask said the gaze was silent.
+    gaze_silent: bool,
 }
 
 impl TelemetryThread {
@@ -77,6 +81,8 @@ impl TelemetryThread {
             recorder,
             resumable,
             next_report_ns: now_ns + REPORT_PERIOD_NS,
+            on_gaze_silence: robot.controller.on_gaze_silence,
+            gaze_silent: false,
         })
     }
 
@@ -90,7 +96,11 @@ impl TelemetryThread {
     pub fn step(&mut self, shared: &LoopShared, rx: &Receiver<Telemetry>, now_ns: u64) {
         loop {
             match self.masks.receive() {
-                Ok(Some(mask)) => self.hand_over(shared, MaskInput::from_header(mask.header())),
+                Ok(Some(mask)) => {
+                    let header = mask.header();
+                    self.note_gaze(header.gaze);
+                    self.hand_over(shared, MaskInput::from_header(header), header.gaze);
+                }
                 Ok(None) => break,
                 Err(e) => {
                     self.mask_errors += 1;
@@ -141,13 +151,34 @@ impl TelemetryThread {
         shared.scan_request.store(kind, Ordering::Relaxed);
     }
 
+    /// Logs where gaze silence begins and ends, as the masks carry it.
+    fn note_gaze(&mut self, gaze: GazePresence) {
+        let silent = gaze.silent != 0;
+        if silent == self.gaze_silent {
+            return;
+        }
+        self.gaze_silent = silent;
+        if silent {
+            let what = match self.on_gaze_silence {
+                GazeSilenceAction::Pause => "the scan pauses (x, y and rotation held, force kept)",
+                GazeSilenceAction::KeepTarget => "the scan goes on along the followed vessel",
+            };
+            tracing::warn!(
+                "gaze silent: the operator's intention is unknown; {what} \
+                 (robot.controller.on_gaze_silence)"
+            );
+        } else {
+            tracing::info!("gaze back: the scan follows the operator's attention again");
+        }
+    }
+
     /// Puts `mask` in the loop's slot, counting each frame that ends here: a mask without a
     /// target, and a mask the loop never took from the slot.
-    fn hand_over(&mut self, shared: &LoopShared, mask: Option<MaskInput>) {
+    fn hand_over(&mut self, shared: &LoopShared, mask: Option<MaskInput>, gaze: GazePresence) {
         if mask.is_none() {
             self.latency.count_dropped(DropReason::NoTarget, 1);
         }
-        if shared.publish_mask(mask).is_some() {
+        if shared.publish_mask(mask, gaze).is_some() {
             let reason = if shared.commanding.load(Ordering::Relaxed) {
                 DropReason::Superseded
             } else {

@@ -7,7 +7,7 @@ use crossbeam_channel::bounded;
 use russ_controller::MaskInput;
 use russ_controller::rt_loop::{LoopShared, RtLoop};
 use russ_core::clock::Trace;
-use russ_core::messages::ScanRequest;
+use russ_core::messages::{GazePresence, ScanRequest};
 use russ_robot::config::{RealtimeMode, RobotSection};
 use russ_robot::control::VisionInput;
 use russ_robot::fri::{
@@ -120,14 +120,17 @@ fn the_loop_allocates_nothing_after_start_up() {
         let len = message.encode(&mut buffer).unwrap();
         robot.send_to(&buffer[..len], to).unwrap();
         if sequence % 33 == 0 {
-            shared.publish_mask(Some(MaskInput {
-                vision: VisionInput {
-                    capture_ns: russ_core::monotonic_ns(),
-                    lateral_error_m: 0.001,
-                    confidence_offset_m: 0.0005,
-                },
-                trace: Trace::new(u64::from(sequence), russ_core::monotonic_ns()),
-            }));
+            shared.publish_mask(
+                Some(MaskInput {
+                    vision: VisionInput {
+                        capture_ns: russ_core::monotonic_ns(),
+                        lateral_error_m: 0.001,
+                        confidence_offset_m: 0.0005,
+                    },
+                    trace: Trace::new(u64::from(sequence), russ_core::monotonic_ns()),
+                }),
+                GazePresence::default(),
+            );
         }
         while robot.recv_from(&mut reply).is_ok() {
             replies += 1;

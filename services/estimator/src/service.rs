@@ -95,6 +95,7 @@ impl Service for EstimatorService {
             h.width = out;
             h.height = out;
             h.source = estimate.source as u8;
+            h.gaze = header.gaze;
             payload.copy_from_slice(map);
         });
         if let Err(e) = sent {

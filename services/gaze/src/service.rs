@@ -6,6 +6,7 @@ use crate::{GazeStats, HeatmapBuilder, InputError, ReplayInput, SimInput, UdpInp
 use russ_core::latency::LatencyRecorder;
 use russ_core::messages::GazeSample;
 use russ_core::{Stage, monotonic_ns};
+use russ_gaze::presence::{PresenceChange, PresenceTracker};
 use russ_gaze::{
     FrameGeometry, GazeIngest, GazeParamsError, GazePoint, GazeSection, GazeSource, OperatorParams,
 };
@@ -68,6 +69,7 @@ pub struct GazeService {
     intended: Option<u8>,
     replay_done_reported: bool,
     seen_at_last_frame: u64,
+    presence: PresenceTracker,
 }
 
 fn now_i64() -> i64 {
@@ -126,6 +128,7 @@ impl Service for GazeService {
             intended: None,
             replay_done_reported: false,
             seen_at_last_frame: 0,
+            presence: PresenceTracker::new(gaze.silence_ms),
         })
     }
 
@@ -264,6 +267,29 @@ impl GazeService {
         self.seen_at_last_frame = seen;
         let mut trace = header.trace;
         trace.set_received(Stage::Gaze, received_ns);
+        let counters = self.ingest.counters();
+        let usable = counters.samples_accepted + counters.samples_off_image;
+        let (gaze, change) = self.presence.update(usable, received_ns);
+        self.stats.silences = self.presence.silences;
+        match change {
+            Some(PresenceChange::SilenceBegan { silent_for_ns }) => tracing::warn!(
+                "gaze silent: {}; the operator's intention is unknown, and heatmaps say so \
+                 (the controller acts as robot.controller.on_gaze_silence says)",
+                if silent_for_ns == u64::MAX {
+                    "no usable sample from the tracker yet".to_string()
+                } else {
+                    format!("no usable sample for {} ms", silent_for_ns / 1_000_000)
+                }
+            ),
+            Some(PresenceChange::GazeBack { silent_for_ns }) if silent_for_ns != u64::MAX => {
+                tracing::info!(
+                    "gaze back after {} ms of silence",
+                    silent_for_ns / 1_000_000
+                )
+            }
+            Some(PresenceChange::GazeBack { .. }) => tracing::info!("gaze: first usable sample"),
+            None => {}
+        }
         let (builder, side) = (&mut self.builder, self.side);
         let mut rendered = None;
         let sent = self.heatmaps.publish(|h, payload| {
@@ -273,6 +299,7 @@ impl GazeService {
             h.width = side;
             h.height = side;
             h.n_samples = u32::try_from(samples_in_frame).unwrap_or(u32::MAX);
+            h.gaze = gaze;
             if let Ok(made) = &made {
                 h.n_valid = made.on_map as u32;
             }

@@ -23,13 +23,15 @@ pub struct GazeStats {
     pub truth_late: u64,
     /// Samples, heatmaps or windows that could not be received or sent.
     pub channel_errors: u64,
+    /// Gaze silences that began (no usable sample for `gaze.silence_ms`).
+    pub silences: u64,
 }
 
 impl fmt::Display for GazeStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let i = &self.ingest;
         let b = &self.binning;
-        let fields: [(&str, u64); 33] = [
+        let fields: [(&str, u64); 34] = [
             ("heatmaps", self.heatmaps),
             ("heatmaps_with_gaze", self.heatmaps_with_gaze),
             ("datagrams_accepted", i.datagrams_accepted),
@@ -61,6 +63,7 @@ impl fmt::Display for GazeStats {
             ("replay_bad_lines", self.replay_bad_lines),
             ("truth_late", self.truth_late),
             ("channel_errors", self.channel_errors),
+            ("silences", self.silences),
             ("samples_seen", i.samples_seen()),
             ("datagrams_refused", datagrams_refused(i)),
         ];

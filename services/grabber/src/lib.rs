@@ -107,6 +107,54 @@ struct Output {
     latency: LatencyRecorder,
     content: ContentCounts,
     reporter: Reporter,
+    stall: StallWatch,
+}
+
+/// A source that delivers no frame for `after_ns`: a scanner whose video output stopped, a
+/// capture card that lost its signal, a replay that ended. The segmenter and the controller see
+/// only that vision is stale (and the scan holds); this names the cause.
+struct StallWatch {
+    source: FrameSource,
+    after_ns: u64,
+    newest_frame_ns: u64,
+    stalled: bool,
+    stalls: u64,
+}
+
+impl StallWatch {
+    fn frame(&mut self, now_ns: u64) {
+        if self.stalled {
+            self.stalled = false;
+            tracing::info!(
+                "frames again after {} ms without one",
+                now_ns.saturating_sub(self.newest_frame_ns) / 1_000_000
+            );
+        }
+        self.newest_frame_ns = now_ns;
+    }
+
+    fn check(&mut self, now_ns: u64) {
+        let silent_ns = now_ns.saturating_sub(self.newest_frame_ns);
+        if self.stalled || silent_ns <= self.after_ns {
+            return;
+        }
+        self.stalled = true;
+        self.stalls += 1;
+        let cause = match self.source {
+            FrameSource::Sim => "the renderer was not run (an overloaded host)",
+            FrameSource::Replay => "the replay has ended (grabber.replay.looping = false)",
+            FrameSource::V4l2 => {
+                "the capture card delivers none: check the scanner's video output, the cable \
+                 and the card's input"
+            }
+        };
+        tracing::warn!(
+            "frame source stalled: no frame for {} ms; {cause}. Vision is stale, so the scan \
+             holds; {} stalls so far",
+            silent_ns / 1_000_000,
+            self.stalls
+        );
+    }
 }
 
 impl Output {
@@ -159,6 +207,7 @@ impl Output {
         });
         self.seq += 1;
         self.latency.count_captured();
+        self.stall.frame(received_ns);
         // A frame whose fill failed still went out (0x0), so the segmenter counts it; one the
         // channel refused ends here.
         if let Err(e) = sent {
@@ -252,6 +301,17 @@ impl Service for GrabberService {
             latency: LatencyRecorder::new(ctx.budget_ns()),
             content: ContentCounts::default(),
             reporter: Reporter::default(),
+            stall: StallWatch {
+                source: match cfg.source {
+                    GrabberSource::Sim => FrameSource::Sim,
+                    GrabberSource::Replay => FrameSource::Replay,
+                    GrabberSource::V4l2 => FrameSource::V4l2,
+                },
+                after_ns: (cfg.stall_ms * 1e6) as u64,
+                newest_frame_ns: monotonic_ns(),
+                stalled: false,
+                stalls: 0,
+            },
         };
         let now = monotonic_ns();
         let source = match cfg.source {
@@ -300,6 +360,8 @@ impl Service for GrabberService {
     }
 
     fn step(&mut self, _ctx: &mut Context) -> Result<Step, GrabberError> {
+        // First: every branch below may return early while no frame comes.
+        self.out.stall.check(monotonic_ns());
         let out = &mut self.out;
         match &mut self.source {
             Source::Sim {
@@ -375,8 +437,8 @@ impl Service for GrabberService {
     fn counters(&self) -> Option<String> {
         let out = &self.out;
         Some(format!(
-            "grabber counters: frames={} all_black={} saturated={}",
-            out.seq, out.content.all_black, out.content.saturated
+            "grabber counters: frames={} all_black={} saturated={} stalls={}",
+            out.seq, out.content.all_black, out.content.saturated, out.stall.stalls
         ))
     }
 

@@ -3,6 +3,7 @@
 //! supersedes are counted). Bad input is counted in the assembler and reported rate-limited.
 
 use russ_core::latency::LatencyRecorder;
+use russ_core::messages::GazePresence;
 use russ_core::{Stage, Trace, monotonic_ns};
 use russ_ipc::{ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, channels};
 use russ_perception::HistorySection;
@@ -99,18 +100,19 @@ impl Service for HistoryService {
             // Every mask published before this heatmap arrived counts as available for it.
             self.take_masks();
             let mut trace = heatmap.header().trace;
+            let gaze = heatmap.header().gaze;
             trace.set_received(Stage::History, received_ns);
             match self.assembler.add_heatmap(trace.seq, heatmap.payload()) {
                 Ok(info) => {
-                    if newest.replace((trace, info)).is_some() {
+                    if newest.replace((trace, info, gaze)).is_some() {
                         self.windows_superseded += 1;
                     }
                 }
                 Err(e) => self.reporter.warn("heatmap", e),
             }
         }
-        if let Some((trace, info)) = newest {
-            self.publish(trace, info);
+        if let Some((trace, info, gaze)) = newest {
+            self.publish(trace, info, gaze);
         }
         self.take_masks();
         self.heatmaps.wait(STEP_WAIT);
@@ -127,8 +129,9 @@ impl Service for HistoryService {
 }
 
 impl HistoryService {
-    /// Publishes the window that ends with the heatmap of `trace`.
-    fn publish(&mut self, mut trace: Trace, info: WindowInfo) {
+    /// Publishes the window that ends with the heatmap of `trace`, with that heatmap's gaze
+    /// presence.
+    fn publish(&mut self, mut trace: Trace, info: WindowInfo, gaze: GazePresence) {
         let missing = self.assembler.counters().missing_masks;
         let (frames, side) = (self.frames, self.side);
         let assembler = &self.assembler;
@@ -143,6 +146,7 @@ impl HistoryService {
             header.height = side;
             header.filled = info.filled as u32;
             header.missing_masks = missing;
+            header.gaze = gaze;
         });
         if let Err(e) = written {
             self.reporter.warn("window", e);

@@ -120,6 +120,11 @@ pub fn format_state(state: &RobotState, now_ns: u64) -> String {
     } else {
         format!("{:.1} ms old", state.vision_age_ns as f64 * 1e-6)
     };
+    let gaze = match (state.gaze_silent != 0, state.gaze_silent_for_ns) {
+        (true, u64::MAX) => "SILENT: no usable sample from the tracker yet".to_string(),
+        (true, ns) => format!("SILENT for {:.1} s", ns as f64 * 1e-9),
+        (false, ns) => format!("present (newest sample {:.0} ms ago)", ns as f64 * 1e-6),
+    };
     let [x, y, z] = state.probe_pose.position_m;
     format!(
         "scan phase     {phase}\n\
@@ -128,6 +133,7 @@ pub fn format_state(state: &RobotState, now_ns: u64) -> String {
          scanned        {:.1} mm\n\
          probe tip      [{:.4}, {:.4}, {:.4}] m (base frame)\n\
          vision         {vision}\n\
+         gaze           {gaze}\n\
          lost packets   {}\n\
          guard actions  {}\n\
          state age      {:.1} ms\n",
@@ -168,5 +174,12 @@ mod tests {
         assert!(text.contains("4.90 N (set point 5.00 N)"));
         assert!(text.contains("12.0 ms old"));
         assert!(text.contains("state age      2.0 ms"));
+        assert!(text.contains("gaze           present"), "{text}");
+        let silent = RobotState {
+            gaze_silent: 1,
+            gaze_silent_for_ns: 5_200_000_000,
+            ..state
+        };
+        assert!(format_state(&silent, 3_000_000).contains("gaze           SILENT for 5.2 s"));
     }
 }

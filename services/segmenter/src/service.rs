@@ -7,9 +7,13 @@
 //! off the critical path: every frame takes the newest map, usually the previous frame's. The wait never
 //! stalls the loop longer than that. Only a matching map's stage stamps are merged into the
 //! mask's trace: a stale map's stamps belong to another frame.
+//!
+//! The map's gaze presence goes into the mask. While the gaze is silent the target is held on
+//! the vessel nearest the last target found, instead of the one the (uninformed) attention
+//! favours, so that a scan that goes on in silence stays on the followed vessel.
 
 use russ_core::latency::{DropReason, LatencyRecorder, SequenceGaps};
-use russ_core::messages::UsFrameHeader;
+use russ_core::messages::{GazePresence, UsFrameHeader};
 use russ_core::{Stage, monotonic_ns};
 use russ_ipc::{
     ChannelOpenError, ReceiveError, Received, Shape, SlicePublisher, SliceSubscriber, channels,
@@ -34,6 +38,8 @@ struct Counters {
     masks: u64,
     stale_attention: u64,
     skipped_frames: u64,
+    /// Masks whose target was held on the followed vessel because the gaze was silent.
+    held_in_silence: u64,
 }
 
 pub struct SegmenterService {
@@ -49,6 +55,8 @@ pub struct SegmenterService {
     frame_gaps: SequenceGaps,
     counters: Counters,
     reporter: Reporter,
+    /// The last found target's centroid in the mask, px.
+    last_target_px: Option<[f32; 2]>,
 }
 
 impl Service for SegmenterService {
@@ -92,6 +100,7 @@ impl Service for SegmenterService {
             frame_gaps: SequenceGaps::default(),
             counters: Counters::default(),
             reporter: Reporter::default(),
+            last_target_px: None,
         })
     }
 
@@ -129,13 +138,21 @@ impl Service for SegmenterService {
         }
         trace.set_received(Stage::Segmenter, received_ns);
         let map = self.newest_attention.as_ref().map(|a| a.payload());
+        let gaze = self
+            .newest_attention
+            .as_ref()
+            .map_or_else(GazePresence::default, |a| a.header().gaze);
+        let hold = (gaze.silent != 0).then_some(self.last_target_px).flatten();
+        self.segmenter.hold_target_near(hold);
         let (segmenter, seg) = (&mut self.segmenter, self.seg);
         let mut outcome = Ok(());
+        let mut found = None;
         let sent = self.masks.publish(|h, mask| {
             match segmenter.segment(frame.payload(), header.pixel_spacing_mm, map, mask) {
                 Ok(result) => {
                     trace.set_done(Stage::Segmenter, monotonic_ns());
                     h.target = result.target;
+                    found = (result.target.found != 0).then_some(result.target.centroid_px);
                     h.confidence = result.confidence;
                     h.pixel_spacing_mm = result.mask_spacing_mm;
                 }
@@ -150,10 +167,15 @@ impl Service for SegmenterService {
             h.width = seg;
             h.height = seg;
             h.stale_attention = u8::from(!fresh);
+            h.gaze = gaze;
         });
+        if found.is_some() {
+            self.last_target_px = found;
+        }
         match (sent, outcome) {
             (Ok(_), Ok(())) => {
                 self.counters.masks += 1;
+                self.counters.held_in_silence += u64::from(hold.is_some());
                 self.latency.record_stage(Stage::Segmenter, &trace);
                 if !fresh {
                     self.counters.stale_attention += 1;
@@ -187,8 +209,9 @@ impl Service for SegmenterService {
     fn counters(&self) -> Option<String> {
         let c = &self.counters;
         Some(format!(
-            "segmenter counters: masks={} stale_attention={} frames_skipped={}",
-            c.masks, c.stale_attention, c.skipped_frames
+            "segmenter counters: masks={} stale_attention={} frames_skipped={} \
+             held_in_silence={}",
+            c.masks, c.stale_attention, c.skipped_frames, c.held_in_silence
         ))
     }
 }

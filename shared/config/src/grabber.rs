@@ -28,6 +28,9 @@ pub struct GrabberSection {
     /// A simulated robot's probe pose is used while it is at most this old, ms; older (or none)
     /// and the `sim` source follows the scripted `[sim.sweep]`. Default 100.
     pub pose_timeout_ms: f64,
+    /// No frame from the source for this long is a stall, reported and counted, ms. Default
+    /// 500 (15 frames at 30 Hz).
+    pub stall_ms: f64,
     pub replay: ReplaySection,
     pub v4l2: V4l2Section,
 }
@@ -38,6 +41,7 @@ impl Default for GrabberSection {
             source: GrabberSource::Sim,
             rate_hz: 30.0,
             pose_timeout_ms: 100.0,
+            stall_ms: 500.0,
             replay: ReplaySection::default(),
             v4l2: V4l2Section::default(),
         }
@@ -53,6 +57,7 @@ impl Validate for GrabberSection {
             1.0,
             10_000.0,
         );
+        p.range(key(at, "stall_ms"), self.stall_ms, 50.0, 60_000.0);
         self.replay
             .validate(&key(at, "replay"), self.source == GrabberSource::Replay, p);
         self.v4l2.validate(&key(at, "v4l2"), p);

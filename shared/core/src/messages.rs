@@ -150,6 +150,21 @@ pub struct GazeSample {
     pub valid: u8,
 }
 
+/// Whether the operator's gaze reached the system when a frame's heatmap was made, as the gaze
+/// service judged it; history, estimator and segmenter pass it on unchanged, so the controller
+/// acts on the gaze behind the mask it follows (`docs/ARCHITECTURE.md`, gaze silence).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::GazePresence")]
+pub struct GazePresence {
+    /// Time since the tracker's newest usable sample (on or off the image) arrived, ns;
+    /// `u64::MAX` when none has yet.
+    pub silent_for_ns: u64,
+    /// Non-zero when that is longer than `gaze.silence_ms`: the operator's intention is
+    /// unknown.
+    pub silent: u8,
+}
+
 /// Header of a per-frame raw gaze heatmap; payload: `width * height` f32 in [0, 1].
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -161,6 +176,7 @@ pub struct GazeHeatmapHeader {
     /// Samples that fell in the frame's interval, and how many of them were valid.
     pub n_samples: u32,
     pub n_valid: u32,
+    pub gaze: GazePresence,
 }
 
 /// Header of the estimator's input; payload: the gaze window (`frames * height * width` f32,
@@ -177,6 +193,8 @@ pub struct HistoryWindowHeader {
     pub filled: u32,
     /// Mask frames that were missing when their gaze heatmap arrived (zero frames), in total.
     pub missing_masks: u64,
+    /// The newest heatmap's.
+    pub gaze: GazePresence,
 }
 
 /// How an attention map was made.
@@ -200,6 +218,8 @@ pub struct AttentionHeader {
     pub height: u32,
     /// An [`AttentionSource`] discriminant.
     pub source: u8,
+    /// The window's.
+    pub gaze: GazePresence,
 }
 
 /// The target vessel picked out of a predicted mask.
@@ -240,6 +260,8 @@ pub struct VesselMaskHeader {
     pub confidence: ConfidenceSummary,
     /// Non-zero if the segmenter used an older attention map than this frame's.
     pub stale_attention: u8,
+    /// The attention map's (the default, present, when the segmenter had none).
+    pub gaze: GazePresence,
 }
 
 /// The controller's view of the robot, published at up to the control rate.
@@ -267,6 +289,10 @@ pub struct RobotState {
     pub scanned_m: f64,
     /// Age of the vision result used this cycle, ns (u64::MAX if none).
     pub vision_age_ns: u64,
+    /// The newest mask's gaze presence: time since the operator's newest sample, ns
+    /// (`u64::MAX`: none yet; 0 with no mask), and whether that is gaze silence.
+    pub gaze_silent_for_ns: u64,
+    pub gaze_silent: u8,
     pub lost_packets: u64,
     pub guard_interventions: u64,
 }

@@ -38,6 +38,9 @@ pub struct GazeSection {
     /// Side of the all-ones kernel at a 256 x 256 heatmap, px; scaled to `sizes.history_size`.
     /// Default 30 (the paper).
     pub reference_kernel_px: usize,
+    /// Longest time without a usable sample that is not gaze silence, ms: longer than a blink
+    /// (100-400 ms) or a tracker's brief loss of the eyes. Default 1000.
+    pub silence_ms: f64,
     /// Checks, clock alignment and screen mapping of tracker samples.
     pub ingest: GazeIngestParams,
     /// The simulated sonographer (source `sim`).
@@ -52,6 +55,7 @@ impl Default for GazeSection {
             replay_file: String::new(),
             max_interval_ms: 100.0,
             reference_kernel_px: russ_vision::heatmap::PAPER_KERNEL_PX,
+            silence_ms: 1000.0,
             ingest: GazeIngestParams::default(),
             operator: OperatorParams::default(),
         }
@@ -86,6 +90,7 @@ impl Validate for GazeSection {
             1,
             russ_vision::heatmap::REFERENCE_SIDE_PX,
         );
+        p.range(key(at, "silence_ms"), self.silence_ms, 50.0, 60_000.0);
         self.ingest.validate(&key(at, "ingest"), p);
         self.operator.validate(&key(at, "operator"), p);
     }

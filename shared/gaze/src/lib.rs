@@ -6,6 +6,7 @@
 //! - [`clock`]: tracker clock -> host `CLOCK_MONOTONIC`, by a sliding-window minimum with drift.
 //! - [`ingest`]: the whole input path with its [`GazeIngestCounters`].
 //! - [`binning`]: gaze points grouped into each ultrasound frame's interval.
+//! - [`presence`]: gaze silence, the operator's gaze not reaching the system.
 //! - [`operator`]: a simulated sonographer's gaze (fixations, glances, blinks, intention switches).
 //! - [`replay`]: recorded gaze as a CSV file.
 //! - [`recording`]: gaze recordings of the simulated dataset's sweeps (`shared/sim/DATASET.md`).
@@ -24,6 +25,7 @@ pub mod ingest;
 pub mod mapping;
 pub mod operator;
 pub mod plot;
+pub mod presence;
 pub mod recording;
 pub mod replay;
 pub mod sample;

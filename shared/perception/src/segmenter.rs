@@ -17,7 +17,9 @@ use crate::config::{ModelsSection, SegmenterMode, TargetRule};
 use russ_config::Sizes;
 use russ_core::messages::{ConfidenceSummary, TargetVessel};
 use russ_infer::{InferError, Manifest, Model, Runtime};
-use russ_vision::{ComponentLabeler, ConfidenceMapper, Connectivity, VisionError, resize_bilinear};
+use russ_vision::{
+    Component, ComponentLabeler, ConfidenceMapper, Connectivity, VisionError, resize_bilinear,
+};
 use thiserror::Error;
 
 /// Why the segmenter could not start or could not process a frame.
@@ -72,6 +74,9 @@ pub struct Segmenter {
     /// Attention mass per component (index `label - 1`).
     attention_mass: Vec<f32>,
     confidence: ConfidenceMapper,
+    /// While set, the target is the component nearest this mask point `[x, y]`, px, whatever
+    /// the attention says (see [`Segmenter::hold_target_near`]).
+    hold_near_px: Option<[f32; 2]>,
 }
 
 impl Segmenter {
@@ -144,6 +149,7 @@ impl Segmenter {
             frame_hw,
             image: vec![0.0; n],
             no_attention: vec![0.0; n],
+            hold_near_px: None,
             probability: vec![0.0; n],
             labeler: ComponentLabeler::new(seg, seg)?,
             attention_mass: vec![0.0; n.div_ceil(2)],
@@ -162,6 +168,14 @@ impl Segmenter {
                 .validation_dice
                 .map_or_else(|| "none: untrained".to_string(), |d| format!("{d:.3}"))
         )
+    }
+
+    /// Keeps the target on the vessel nearest `at` (a mask point `[x, y]`, px: the previous
+    /// target's centroid) from the next frame on, or, with `None`, picks it by the target rule
+    /// again. While the operator's gaze is silent the attention says nothing of intention,
+    /// and the vessel being followed is the best guess of it.
+    pub fn hold_target_near(&mut self, at: Option<[f32; 2]>) {
+        self.hold_near_px = at;
     }
 
     /// Segments `frame` (u8, `frame_hw`) guided by `attention` (`seg * seg`, `None`: none
@@ -205,8 +219,14 @@ impl Segmenter {
             *m = u8::from(p > 0.5);
         }
         let n_components = self.labeler.label(mask, Connectivity::Eight)?.len();
-        let target = match self.target_rule {
-            TargetRule::Attention => {
+        let target = match (self.hold_near_px, self.target_rule) {
+            (Some([x, y]), _) => self.labeler.components().iter().min_by(|a, b| {
+                let d = |c: &&Component| {
+                    (c.centroid_px[0] - x).powi(2) + (c.centroid_px[1] - y).powi(2)
+                };
+                d(a).total_cmp(&d(b))
+            }),
+            (None, TargetRule::Attention) => {
                 let masses = &mut self.attention_mass[..n_components];
                 masses.fill(0.0);
                 for (&label, &a) in self.labeler.labels().iter().zip(attention) {
@@ -222,7 +242,7 @@ impl Segmenter {
                     .map(|(i, _)| &self.labeler.components()[i]);
                 best.or_else(|| self.labeler.largest())
             }
-            TargetRule::Largest => self.labeler.largest(),
+            (None, TargetRule::Largest) => self.labeler.largest(),
         };
 
         let [frame_h, frame_w] = self.frame_hw;

@@ -148,6 +148,18 @@ pub struct ControllerServiceParams {
     /// Entries of the queue from the 1 kHz thread to the telemetry thread; when it is full
     /// the newest entry is dropped and counted, the loop never waits.
     pub telemetry_queue_len: usize,
+    /// What the scan does while the operator's gaze is silent (`gaze.silence_ms` without a
+    /// usable sample): `pause` holds x, y and the rotation and keeps the force until the gaze
+    /// is back; `keep-target` goes on along the vessel being followed.
+    pub on_gaze_silence: GazeSilenceAction,
+}
+
+/// See [`ControllerServiceParams::on_gaze_silence`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GazeSilenceAction {
+    Pause,
+    KeepTarget,
 }
 
 impl Default for ControllerServiceParams {
@@ -157,6 +169,7 @@ impl Default for ControllerServiceParams {
             realtime: RealtimeMode::Prefer,
             realtime_priority: 80,
             telemetry_queue_len: 512,
+            on_gaze_silence: GazeSilenceAction::Pause,
         }
     }
 }

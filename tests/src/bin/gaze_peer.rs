@@ -3,14 +3,15 @@
 //!
 //! - `gaze_peer frames DOMAIN SIZE PERIOD_MS`: publishes `SIZE x SIZE` frames, seq 0, 1, ...,
 //!   captured now, every `PERIOD_MS`; prints `sent SEQ` every 10 frames.
-//! - `gaze_peer heatmaps DOMAIN SIDE`: prints `heatmap seq=S n_samples=N n_valid=V peak=I max=M`
-//!   for each gaze heatmap (`I` the index of the largest value).
+//! - `gaze_peer heatmaps DOMAIN SIDE`: prints `heatmap seq=S n_samples=N n_valid=V silent=B
+//!   peak=I max=M` for each gaze heatmap (`I` the index of the largest value, `B` its gaze
+//!   silence).
 //! - `gaze_peer feed DOMAIN SIDE FRAMES`: acts as gaze service and segmenter: for seq 1, 2, ...
 //!   publishes the mask of `seq - 1` (its bits encode `seq - 1`), then the heatmap of `seq`
 //!   (value 0 holds `seq`), and waits (up to 200 ms) for the history's window of `seq` before
 //!   the next, so no heatmap is lost to a full buffer; prints `fed SEQ` every 10.
 //! - `gaze_peer windows DOMAIN SIDE FRAMES`: checks every history window and prints
-//!   `window seq=S filled=F gaze_ok=B masks_ok=B mask_zero=K`: `gaze_ok` when each filled frame
+//!   `window seq=S filled=F gaze_ok=B masks_ok=B mask_zero=K silent=B`: `gaze_ok` when each filled frame
 //!   holds its own seq and the unfilled ones are zero, `masks_ok` when each filled mask frame
 //!   encodes seq - 1 or is all zero (counted in `mask_zero`) and the unfilled ones are zero.
 
@@ -72,8 +73,8 @@ fn print_heatmaps(ipc: &Ipc, side: u32) {
                     |best, (i, &v)| if v > best.1 { (i, v) } else { best },
                 );
             println!(
-                "heatmap seq={} n_samples={} n_valid={} peak={peak} max={max}",
-                h.trace.seq, h.n_samples, h.n_valid
+                "heatmap seq={} n_samples={} n_valid={} silent={} peak={peak} max={max}",
+                h.trace.seq, h.n_samples, h.n_valid, h.gaze.silent
             );
         }
         heatmaps.wait(Duration::from_millis(50));
@@ -166,10 +167,12 @@ fn check_windows(ipc: &Ipc, side: u32, frames: u32) {
                 }
             }
             println!(
-                "window seq={} filled={filled} gaze_ok={} masks_ok={} mask_zero={mask_zero}",
+                "window seq={} filled={filled} gaze_ok={} masks_ok={} mask_zero={mask_zero} \
+                 silent={}",
                 h.trace.seq,
                 u8::from(gaze_ok),
-                u8::from(masks_ok)
+                u8::from(masks_ok),
+                h.gaze.silent
             );
         }
         windows.wait(Duration::from_millis(50));

@@ -1,8 +1,9 @@
 //! Test helper: the neighbours of the estimator and the segmenter.
 //!
-//! `model_peer frames DOMAIN ATTENTION`: every 100 ms renders the next frame of the default
-//! simulated sweep (256x256), publishes it and, with `ATTENTION` = `attention`, a 128x128
-//! attention map of the same seq: a 16x16 box of ones on the first visible vessel (the truth).
+//! `model_peer frames DOMAIN [attention|bad-size]`: every 100 ms renders the next frame of the
+//! default simulated sweep (256x256), publishes it and, with `attention`, a 128x128 attention
+//! map of the same seq: a 16x16 box of ones on the first visible vessel (the truth); with
+//! `bad-size`, every third frame's header (seq divisible by 3) says it is 128 px wide.
 //! Prints one line per received mask:
 //! `mask seq=S found=F cx=X cy=Y area=A stale=T conf=C truth_cx=X truth_cy=Y`
 //! (centroids in 128x128 mask pixels; the truth is the boxed vessel's).
@@ -28,13 +29,17 @@ fn main() {
     let domain = Domain::new(&args[2]).expect("domain");
     let ipc = Ipc::open(&format!("model-peer-{}", std::process::id()), &domain).expect("node");
     match args[1].as_str() {
-        "frames" => frames(&ipc, args.get(3).is_some_and(|a| a == "attention")),
+        "frames" => frames(
+            &ipc,
+            args.get(3).is_some_and(|a| a == "attention"),
+            args.get(3).is_some_and(|a| a == "bad-size"),
+        ),
         "windows" => windows(&ipc),
         other => panic!("unknown mode {other}"),
     }
 }
 
-fn frames(ipc: &Ipc, with_attention: bool) {
+fn frames(ipc: &Ipc, with_attention: bool, bad_sizes: bool) {
     let probe = ProbeParams::default();
     let (w, h) = (probe.width_px, probe.height_px);
     let frames = ipc
@@ -76,7 +81,11 @@ fn frames(ipc: &Ipc, with_attention: bool) {
                 header.trace = Trace::new(seq, capture);
                 header.trace.set_received(Stage::Grabber, capture);
                 header.trace.set_done(Stage::Grabber, monotonic_ns());
-                header.width = w as u32;
+                header.width = if bad_sizes && seq % 3 == 0 {
+                    w as u32 / 2
+                } else {
+                    w as u32
+                };
                 header.height = h as u32;
                 header.pixel_spacing_mm = spacing;
                 pixels.copy_from_slice(&image);
