@@ -46,7 +46,7 @@ fn systemd_verifies_every_unit_without_a_warning() {
         std::fs::write(&copy, text).unwrap();
         units.push(copy);
     }
-    assert!(units.len() >= 8, "{units:?}");
+    assert!(units.len() >= 9, "{units:?}");
     let out = Command::new("systemd-analyze")
         .arg("verify")
         .args(&units)

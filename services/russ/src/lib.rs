@@ -10,6 +10,7 @@ pub mod dataset_cmd;
 pub mod eval;
 pub mod experiment;
 pub mod gaze_cmd;
+pub mod record;
 pub mod robot_cmd;
 pub mod scan;
 pub mod sim_cmd;

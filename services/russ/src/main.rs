@@ -61,6 +61,17 @@ enum Cmd {
         #[arg(long, default_value_t = 1500)]
         listen_ms: u64,
     },
+    /// Record a running system's channels to an MCAP file until SIGINT (or `--seconds`).
+    Record {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The MCAP file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
     /// Drive the controller's scan (`russ scan start|stop|status`).
     Scan(russ::scan::ScanArgs),
     /// The operator's actions at the (simulated) robot: `russ robot start-overlay|stop-overlay|ack`.
@@ -105,6 +116,15 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
         }
         Cmd::Robot(args) => {
             load(args.config.clone()).and_then(|(_, _, d)| russ::robot_cmd::run(&args, &d))
+        }
+        Cmd::Record {
+            config,
+            out,
+            seconds,
+        } => {
+            let (cfg, _, domain) = load(config)?;
+            println!("{}", russ::record::run(&cfg, &domain, &out, seconds)?);
+            Ok(())
         }
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),
         Cmd::Dataset(cmd) => russ::dataset_cmd::run_dataset(cmd),

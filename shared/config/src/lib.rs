@@ -12,9 +12,11 @@
 //! the value and what is allowed.
 
 mod grabber;
+mod recorder;
 mod schema;
 
 pub use grabber::*;
+pub use recorder::*;
 pub use schema::*;
 
 use russ_core::validate::{Problems, Validate, key};

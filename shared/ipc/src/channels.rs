@@ -49,6 +49,14 @@ const PER_FRAME: Capacity = Capacity {
     max_nodes: 16,
 };
 
+/// Per-frame data the recorder keeps: as [`PER_FRAME`], with half a second of frames at 30 Hz
+/// queued for a consumer that is not run for a while (the recorder on a busy host must not
+/// lose one). The windows stay at [`PER_FRAME`]: 2 MB each, and only the estimator reads them.
+const PER_FRAME_RECORDED: Capacity = Capacity {
+    subscriber_buffer: 16,
+    ..PER_FRAME
+};
+
 macro_rules! slice_channel {
     ($(#[$doc:meta])* $name:ident, $service:literal, $header:ty, $elem:ty, $cap:expr) => {
         $(#[$doc])*
@@ -76,7 +84,7 @@ macro_rules! value_channel {
 
 slice_channel!(
     /// B-mode frames from the grabber.
-    Frames, "russ/frame", UsFrameHeader, u8, PER_FRAME
+    Frames, "russ/frame", UsFrameHeader, u8, PER_FRAME_RECORDED
 );
 slice_channel!(
     /// The simulator's per-frame truth, published beside each simulated frame.
@@ -84,7 +92,7 @@ slice_channel!(
 );
 slice_channel!(
     /// One raw gaze heatmap per frame.
-    GazeHeatmaps, "russ/gaze-heatmap", GazeHeatmapHeader, f32, PER_FRAME
+    GazeHeatmaps, "russ/gaze-heatmap", GazeHeatmapHeader, f32, PER_FRAME_RECORDED
 );
 slice_channel!(
     /// The estimator's input windows (64 gaze + 64 mask frames).
@@ -92,11 +100,11 @@ slice_channel!(
 );
 slice_channel!(
     /// Attention heatmaps from the estimator.
-    Attention, "russ/attention", AttentionHeader, f32, PER_FRAME
+    Attention, "russ/attention", AttentionHeader, f32, PER_FRAME_RECORDED
 );
 slice_channel!(
     /// Segmentation results with the target vessel and the confidence-map result.
-    Masks, "russ/mask", VesselMaskHeader, u8, PER_FRAME
+    Masks, "russ/mask", VesselMaskHeader, u8, PER_FRAME_RECORDED
 );
 
 value_channel!(
@@ -115,13 +123,14 @@ value_channel!(
     }
 );
 value_channel!(
-    /// The controller's robot state; consumers read the newest.
+    /// The controller's robot state; most consumers read the newest, the recorder every one
+    /// (128 ms of them at 1 kHz queue while it is not run).
     RobotStates,
     "russ/robot-state",
     RobotState,
     Capacity {
         history: 1,
-        subscriber_buffer: 16,
+        subscriber_buffer: 128,
         subscriber_borrowed: 2,
         publisher_loans: 2,
         max_publishers: 1,

@@ -13,7 +13,7 @@
 use std::fmt::Write as _;
 
 /// The built-in services; each is the binary `russ-<name>`.
-pub const SERVICES: [&str; 7] = [
+pub const SERVICES: [&str; 8] = [
     "grabber",
     "gaze",
     "history",
@@ -21,6 +21,7 @@ pub const SERVICES: [&str; 7] = [
     "segmenter",
     "controller",
     "robot-sim",
+    "recorder",
 ];
 
 /// How much a subscriber depends on a channel.
@@ -73,7 +74,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/frame",
         carries: "B-mode frame",
         publishers: &["grabber"],
-        subscribers: &[req("gaze"), req("segmenter")],
+        subscribers: &[req("gaze"), req("segmenter"), opt("recorder")],
         many_publishers: false,
     },
     ChannelSpec {
@@ -87,14 +88,14 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/gaze-sample",
         carries: "gaze sample",
         publishers: &["gaze"],
-        subscribers: &[],
+        subscribers: &[opt("recorder")],
         many_publishers: false,
     },
     ChannelSpec {
         name: "russ/gaze-heatmap",
         carries: "raw gaze heatmap of a frame",
         publishers: &["gaze"],
-        subscribers: &[req("history")],
+        subscribers: &[req("history"), opt("recorder")],
         many_publishers: false,
     },
     ChannelSpec {
@@ -108,14 +109,19 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/attention",
         carries: "attention map",
         publishers: &["estimator"],
-        subscribers: &[opt("segmenter")],
+        subscribers: &[opt("segmenter"), opt("recorder")],
         many_publishers: false,
     },
     ChannelSpec {
         name: "russ/mask",
         carries: "vessel mask, target, confidence",
         publishers: &["segmenter"],
-        subscribers: &[req("controller"), opt("history"), opt("russ experiment")],
+        subscribers: &[
+            req("controller"),
+            opt("history"),
+            opt("russ experiment"),
+            opt("recorder"),
+        ],
         many_publishers: false,
     },
     ChannelSpec {
@@ -135,6 +141,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("russ robot"),
             opt("russ bench"),
             opt("russ experiment"),
+            opt("recorder"),
         ],
         many_publishers: false,
     },
@@ -156,21 +163,26 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/link-health",
         carries: "FRI link conditions",
         publishers: &["controller", "robot-sim"],
-        subscribers: &[opt("russ status"), opt("russ robot"), opt("russ bench")],
+        subscribers: &[
+            opt("russ status"),
+            opt("russ robot"),
+            opt("russ bench"),
+            opt("recorder"),
+        ],
         many_publishers: true,
     },
     ChannelSpec {
         name: "russ/heartbeat",
         carries: "heartbeat",
         publishers: &SERVICES,
-        subscribers: &[opt("russ up")],
+        subscribers: &[opt("russ up"), opt("recorder")],
         many_publishers: true,
     },
     ChannelSpec {
         name: "russ/latency",
         carries: "latency table",
         publishers: &SERVICES,
-        subscribers: &[opt("russ latency"), opt("russ bench")],
+        subscribers: &[opt("russ latency"), opt("russ bench"), opt("recorder")],
         many_publishers: true,
     },
 ];

@@ -33,6 +33,8 @@ pub struct SystemConfig {
     pub models: russ_perception::ModelsSection,
     /// FRI link, kinematics, control laws and guards.
     pub robot: russ_robot::config::RobotSection,
+    /// Where the recordings go.
+    pub recorder: russ_config::RecorderSection,
 }
 
 impl Validate for SystemConfig {
@@ -46,6 +48,7 @@ impl Validate for SystemConfig {
         self.history.validate(&key(at, "history"), p);
         self.models.validate(&key(at, "models"), p);
         self.robot.validate(&key(at, "robot"), p);
+        self.recorder.validate(&key(at, "recorder"), p);
         for (name, spec) in &self.services {
             let at_service = key(&key(at, "services"), name);
             if !SERVICES.contains(&name.as_str()) && spec.command.is_empty() {
