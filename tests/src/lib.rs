@@ -332,3 +332,47 @@ pub fn fri_vector(name: &str) -> Vec<u8> {
     );
     std::fs::read(&path).unwrap_or_else(|e| panic!("reading {path}: {e}"))
 }
+
+/// `config/sim.toml` for one test, in `dir`: its own domain, run folder and FRI ports, the model
+/// manifest by absolute path, and every `key = value` line whose key `set` names given that
+/// value (`set` values are TOML; a key the file does not have is not added). Returns its path.
+pub fn sim_config(dir: &std::path::Path, domain: &str, set: &[(&str, &str)]) -> PathBuf {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let text = std::fs::read_to_string(root.join("config/sim.toml")).expect("config/sim.toml");
+    let (client, robot) = (free_udp_port(), free_udp_port());
+    let manifest = root
+        .join("models/manifest.toml")
+        .canonicalize()
+        .expect("models/manifest.toml");
+    let fixed = [
+        ("domain", format!("{domain:?}")),
+        ("run_dir", format!("{:?}", dir.display().to_string())),
+        ("controller_address", format!("\"127.0.0.1:{client}\"")),
+        ("robot_address", format!("\"127.0.0.1:{robot}\"")),
+        ("manifest", format!("{:?}", manifest.display().to_string())),
+    ];
+    let mut out = String::new();
+    for line in text.lines() {
+        let key = line.split('=').next().unwrap_or("").trim();
+        let value = set
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|(_, v)| v.to_string())
+            .or_else(|| {
+                fixed
+                    .iter()
+                    .find(|(k, _)| *k == key)
+                    .map(|(_, v)| v.clone())
+            });
+        match value {
+            Some(value) if line.contains('=') => out.push_str(&format!("{key} = {value}\n")),
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    let path = dir.join("config.toml");
+    std::fs::write(&path, out).expect("write the test config");
+    path
+}

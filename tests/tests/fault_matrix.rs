@@ -11,7 +11,7 @@ use russ_ipc::graph::SERVICES;
 use russ_ipc::{Domain, Ipc, ValueSubscriber, channels};
 use russ_robot::control::ScanPhase;
 use russ_robot::kinematics::JOINT_VELOCITY_LIMITS_RAD_S;
-use russ_tests::{Peer, bin, free_udp_port, pid_alive, unique_domain};
+use russ_tests::{Peer, bin, pid_alive, sim_config, unique_domain};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -20,31 +20,7 @@ use std::time::{Duration, Instant};
 
 /// `config/sim.toml` with this run's domain, run folder and ports, and the scan autostarted.
 fn config(dir: &Path, domain: &str) -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let text = std::fs::read_to_string(root.join("config/sim.toml")).unwrap();
-    let (client, robot) = (free_udp_port(), free_udp_port());
-    let manifest = root.join("models/manifest.toml").canonicalize().unwrap();
-    let mut out = String::new();
-    for line in text.lines() {
-        let key = line.split('=').next().unwrap_or("").trim();
-        let value = match key {
-            "domain" => format!("{domain:?}"),
-            "run_dir" => format!("{:?}", dir.display().to_string()),
-            "controller_address" => format!("\"127.0.0.1:{client}\""),
-            "robot_address" => format!("\"127.0.0.1:{robot}\""),
-            "autostart_scan" => "true".into(),
-            "manifest" => format!("{:?}", manifest.display().to_string()),
-            _ => {
-                out.push_str(line);
-                out.push('\n');
-                continue;
-            }
-        };
-        out.push_str(&format!("{key} = {value}\n"));
-    }
-    let path = dir.join("config.toml");
-    std::fs::write(&path, out).unwrap();
-    path
+    sim_config(dir, domain, &[("autostart_scan", "true")])
 }
 
 fn status(path: &Path) -> BTreeMap<String, Value> {

@@ -2,7 +2,7 @@
 //! domain and run folder, the scan autostarted), and `russ record` beside it: both files read
 //! back with the `mcap` crate, every topic present with increasing log times, nothing lost.
 
-use russ_tests::{Peer, bin, free_udp_port, unique_domain};
+use russ_tests::{Peer, bin, sim_config, unique_domain};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -10,31 +10,7 @@ use std::time::Duration;
 
 /// `config/sim.toml` with this run's domain, run folder and ports, and the scan autostarted.
 fn config(dir: &Path, domain: &str) -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let text = std::fs::read_to_string(root.join("config/sim.toml")).unwrap();
-    let (client, robot) = (free_udp_port(), free_udp_port());
-    let manifest = root.join("models/manifest.toml").canonicalize().unwrap();
-    let mut out = String::new();
-    for line in text.lines() {
-        let key = line.split('=').next().unwrap_or("").trim();
-        let value = match key {
-            "domain" => format!("{domain:?}"),
-            "run_dir" => format!("{:?}", dir.display().to_string()),
-            "controller_address" => format!("\"127.0.0.1:{client}\""),
-            "robot_address" => format!("\"127.0.0.1:{robot}\""),
-            "autostart_scan" => "true".into(),
-            "manifest" => format!("{:?}", manifest.display().to_string()),
-            _ => {
-                out.push_str(line);
-                out.push('\n');
-                continue;
-            }
-        };
-        out.push_str(&format!("{key} = {value}\n"));
-    }
-    let path = dir.join("config.toml");
-    std::fs::write(&path, out).unwrap();
-    path
+    sim_config(dir, domain, &[("autostart_scan", "true")])
 }
 
 /// Messages per topic, and whether each topic's log times never went back.

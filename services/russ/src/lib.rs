@@ -7,6 +7,7 @@ pub type CliError = Box<dyn std::error::Error + Send + Sync>;
 pub mod bench;
 pub mod check_cmd;
 pub mod dataset_cmd;
+pub mod demo;
 pub mod eval;
 pub mod experiment;
 pub mod gaze_cmd;

@@ -61,6 +61,8 @@ enum Cmd {
         #[arg(long, default_value_t = 1500)]
         listen_ms: u64,
     },
+    /// The main job: start the simulated system, perform one whole scan, stop, and summarise.
+    Demo(russ::demo::DemoArgs),
     /// Record a running system's channels to an MCAP file until SIGINT (or `--seconds`).
     Record {
         #[arg(long)]
@@ -117,6 +119,7 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
         Cmd::Robot(args) => {
             load(args.config.clone()).and_then(|(_, _, d)| russ::robot_cmd::run(&args, &d))
         }
+        Cmd::Demo(args) => russ::demo::run(&args),
         Cmd::Record {
             config,
             out,

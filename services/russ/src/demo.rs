@@ -1,0 +1,261 @@
+//! `russ demo`: the main job in one command. Starts every service of the config under the
+//! supervisor (`russ up`, its log in `OUT/system.log`), starts the scan once the robot is
+//! commandable, shows its progress on the terminal (phase, distance, force, session, the
+//! end-to-end latency), stops everything when the scan is done, and prints a summary with the
+//! recording's path.
+
+use crate::experiment::{System, set_toml_key};
+use indicatif::{ProgressBar, ProgressStyle};
+use russ_core::latency::name_str;
+use russ_core::messages::{RobotState, ScanRequest};
+use russ_ipc::{Domain, Ipc, channels};
+use russ_robot::control::ScanPhase;
+use russ_robot::fri::SessionState;
+use russ_system::SystemConfig;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, clap::Args)]
+pub struct DemoArgs {
+    /// The system config (default `config/sim.toml`).
+    #[arg(long, default_value = "config/sim.toml")]
+    pub config: PathBuf,
+    /// Seed of the simulated operator's gaze.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// `heuristic` or `model`: the attention estimator (default: the config's).
+    #[arg(long)]
+    pub estimator: Option<String>,
+    /// Where the demo's config, system log and summary go (default
+    /// `<run_dir>/<domain>/demo-<unix s>`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Give up on a scan that has not finished after this long, s.
+    #[arg(long, default_value_t = 240.0)]
+    pub max_seconds: f64,
+}
+
+/// What the demo saw, for the summary.
+#[derive(Debug, Default)]
+struct Seen {
+    newest: Option<RobotState>,
+    scan_started: Option<Instant>,
+    scan_ended: Option<Instant>,
+    session_drops: u64,
+    /// The controller's end-to-end row: p50, p99, max (ns), count, budget misses.
+    end_to_end: Option<(u64, u64, u64, u64, u64)>,
+}
+
+fn toml_string(s: &str) -> String {
+    format!("{s:?}")
+}
+
+/// The demo's config: the base one with the seed, the estimator and an absolute model
+/// manifest (the config is written elsewhere than the working directory).
+fn demo_config(
+    args: &DemoArgs,
+    base: &SystemConfig,
+    out: &Path,
+) -> Result<PathBuf, crate::CliError> {
+    let mut text = std::fs::read_to_string(&args.config)
+        .map_err(|e| format!("{}: {e}", args.config.display()))?;
+    if let Some(seed) = args.seed {
+        text = set_toml_key(&text, "gaze.operator", "seed", &seed.to_string());
+    }
+    if let Some(estimator) = &args.estimator {
+        text = set_toml_key(&text, "models", "estimator", &toml_string(estimator));
+    }
+    if let Ok(manifest) = std::fs::canonicalize(&base.models.runtime.manifest) {
+        let manifest = toml_string(&manifest.display().to_string());
+        text = set_toml_key(&text, "models.runtime", "manifest", &manifest);
+    }
+    let path = out.join("config.toml");
+    // The generated file must still be a valid config (a key the base writes in another form
+    // would not have been replaced).
+    SystemConfig::parse(&text, &path)?;
+    std::fs::write(&path, &text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(path)
+}
+
+pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
+    let base = SystemConfig::load(&args.config)?;
+    let domain_name = std::env::var("RUSS_DOMAIN").unwrap_or_else(|_| base.system.domain.clone());
+    let domain = Domain::new(&domain_name)?;
+    let run_dir = PathBuf::from(&base.system.run_dir).join(domain.name());
+    let unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| run_dir.join(format!("demo-{unix_s}")));
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let config = demo_config(args, &base, &out)?;
+    let russ = std::env::current_exe().map_err(|e| format!("the russ binary: {e}"))?;
+    let log = out.join("system.log");
+    println!(
+        "russ demo: starting the system on {} (log: {})",
+        args.config.display(),
+        log.display()
+    );
+    let started = Instant::now();
+    let mut system = System::start(&russ, &config, domain.name(), &log)?;
+    let ipc = Ipc::open(&format!("russ-demo-{}", std::process::id()), &domain)?;
+    let states = ipc.value_subscriber::<channels::RobotStates>()?;
+    let latency = ipc.value_subscriber::<channels::Latency>()?;
+    let requests = ipc.value_publisher::<channels::ScanRequests>()?;
+    let length_mm = base.robot.control.scan_length_m * 1e3;
+    let bar = ProgressBar::new(length_mm.round() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:32} {pos:>3}/{len} mm  {msg}")
+            .map_err(|e| format!("progress style: {e}"))?,
+    );
+    let mut seen = Seen::default();
+    let deadline = started + Duration::from_secs_f64(args.max_seconds);
+    let mut start_sent_at: Option<Instant> = None;
+    let outcome = loop {
+        if let Some(status) = system.exited() {
+            break Err(format!(
+                "the system stopped by itself ({status}); see {}",
+                log.display()
+            ));
+        }
+        if Instant::now() > deadline {
+            break Err(format!(
+                "the scan did not finish within {} s; see {}",
+                args.max_seconds,
+                log.display()
+            ));
+        }
+        while let Some(state) = states.receive()? {
+            if let Some(previous) = seen.newest
+                && previous.session_state == SessionState::CommandingActive.to_wire() as u8
+                && state.session_state != previous.session_state
+            {
+                seen.session_drops += 1;
+            }
+            seen.newest = Some(state);
+        }
+        while let Some(snapshot) = latency.receive()? {
+            if name_str(&snapshot.process) == "controller"
+                && let Some(row) = snapshot.row("end-to-end")
+            {
+                seen.end_to_end = Some((row.p50_ns, row.p99_ns, row.max_ns, row.count, row.misses));
+            }
+        }
+        let Some(state) = seen.newest else {
+            bar.set_message("waiting for the robot");
+            std::thread::sleep(Duration::from_millis(50));
+            continue;
+        };
+        let phase = ScanPhase::from_code(state.scan_state);
+        let active = state.session_state == SessionState::CommandingActive.to_wire() as u8;
+        // Start the scan once the robot is commandable; ask again if the request was lost.
+        if active
+            && phase == Some(ScanPhase::Idle)
+            && start_sent_at.is_none_or(|t| t.elapsed() > Duration::from_secs(2))
+        {
+            requests.send(ScanRequest {
+                t_ns: russ_core::monotonic_ns(),
+                kind: ScanRequest::START,
+            })?;
+            start_sent_at = Some(Instant::now());
+        }
+        if phase == Some(ScanPhase::Scan) && seen.scan_started.is_none() {
+            seen.scan_started = Some(Instant::now());
+        }
+        bar.set_position((state.scanned_m * 1e3).round().max(0.0) as u64);
+        bar.set_message(progress_line(&state, &seen));
+        if phase == Some(ScanPhase::Done) {
+            seen.scan_ended = Some(Instant::now());
+            break Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    bar.finish_and_clear();
+    system.stop();
+    let summary = summary(&seen, started, length_mm, &run_dir, outcome.is_ok());
+    std::fs::write(out.join("summary.txt"), &summary)
+        .map_err(|e| format!("{}: {e}", out.display()))?;
+    print!("{summary}");
+    outcome.map_err(Into::into)
+}
+
+fn progress_line(state: &RobotState, seen: &Seen) -> String {
+    let phase = ScanPhase::from_code(state.scan_state).map_or("?", ScanPhase::name);
+    let session = format!(
+        "{:?}",
+        SessionState::from_wire(i32::from(state.session_state))
+    );
+    let e2e = seen
+        .end_to_end
+        .map_or("-".to_string(), |(_, p99, _, _, misses)| {
+            format!("{:.1} ms p99, {misses} over budget", p99 as f64 * 1e-6)
+        });
+    let gaze = if state.gaze_silent != 0 {
+        "  GAZE SILENT"
+    } else {
+        ""
+    };
+    format!(
+        "{phase:<8} force {:.1}/{:.1} N  {session}  end-to-end {e2e}{gaze}",
+        state.force_z_n, state.force_setpoint_n
+    )
+}
+
+/// The newest recording in `dir`.
+fn newest_recording(dir: &Path) -> Option<PathBuf> {
+    std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "mcap")
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("recording-"))
+        })
+        .max()
+}
+
+fn summary(
+    seen: &Seen,
+    started: Instant,
+    length_mm: f64,
+    run_dir: &Path,
+    completed: bool,
+) -> String {
+    let mut s = String::new();
+    let scanned_mm = seen.newest.map_or(0.0, |st| st.scanned_m * 1e3);
+    s += &format!(
+        "russ demo: scan {} after {:.0} s: {scanned_mm:.1} of {length_mm:.0} mm",
+        if completed {
+            "completed"
+        } else {
+            "NOT completed"
+        },
+        started.elapsed().as_secs_f64()
+    );
+    if let (Some(a), Some(b)) = (seen.scan_started, seen.scan_ended) {
+        s += &format!(" (the sweep took {:.1} s)", (b - a).as_secs_f64());
+    }
+    s += "\n";
+    match seen.end_to_end {
+        Some((p50, p99, max, count, misses)) => {
+            s += &format!(
+                "  end-to-end (capture -> first command): p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {count} frames, {misses} over the budget\n",
+                p50 as f64 * 1e-6,
+                p99 as f64 * 1e-6,
+                max as f64 * 1e-6
+            )
+        }
+        None => s += "  end-to-end: no latency table from the controller\n",
+    }
+    s += &format!(
+        "  FRI session left COMMANDING_ACTIVE {} time(s)\n",
+        seen.session_drops
+    );
+    match newest_recording(run_dir) {
+        Some(path) => s += &format!("  recording: {}\n", path.display()),
+        None => s += &format!("  recording: none found in {}\n", run_dir.display()),
+    }
+    s
+}
