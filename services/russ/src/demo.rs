@@ -173,6 +173,8 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
         std::thread::sleep(Duration::from_millis(50));
     };
     bar.finish_and_clear();
+    // This node goes first: stopping, the supervisor removes the domain's files.
+    drop((states, latency, requests, ipc));
     system.stop();
     let summary = summary(&seen, started, length_mm, &run_dir, outcome.is_ok());
     std::fs::write(out.join("summary.txt"), &summary)
