@@ -61,7 +61,7 @@ pub struct FriLink {
     lengths: [usize; BATCH_DATAGRAMS],
     first: usize,
     count: usize,
-    /// Where each datagram is read before it is known to be the robot's.
+    /// Where a datagram is read while the ring is full, before it is known to be the robot's.
     scratch: ReceiveBuffer,
     /// The robot controller's address: the only sender taken, and where replies go.
     robot: SocketAddr,
@@ -124,22 +124,30 @@ impl FriLink {
             return Ok(Batch { link: self });
         }
         loop {
-            match self.socket.recv_from(&mut self.scratch) {
+            // A datagram lands in the slot after the last; with the ring full, in the scratch
+            // buffer first, so that one from a stranger cannot overwrite the oldest kept.
+            let full = self.count == BATCH_DATAGRAMS;
+            let next = (self.first + self.count) % BATCH_DATAGRAMS;
+            let buffer = if full {
+                &mut self.scratch
+            } else {
+                &mut self.batch[next]
+            };
+            match self.socket.recv_from(buffer) {
                 Ok((_, from)) if from != self.robot => {
                     self.foreign += 1;
                     self.first_foreign.get_or_insert(from);
                 }
                 Ok((len, _)) => {
-                    // The slot after the last; when the ring is full, the oldest arrival's.
-                    let slot = (self.first + self.count) % BATCH_DATAGRAMS;
-                    std::mem::swap(&mut self.batch[slot], &mut self.scratch);
-                    self.lengths[slot] = len;
-                    if self.count == BATCH_DATAGRAMS {
+                    if full {
+                        // The oldest arrival gives way: `next` is its slot.
+                        std::mem::swap(&mut self.batch[next], &mut self.scratch);
                         self.first = (self.first + 1) % BATCH_DATAGRAMS;
                         self.overflow += 1;
                     } else {
                         self.count += 1;
                     }
+                    self.lengths[next] = len;
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
                 // ICMP errors from an earlier send (robot not up yet): nothing to read.
