@@ -233,8 +233,9 @@ pub struct RecorderCounts {
     pub link_health: TopicCount,
     pub latency_rows: TopicCount,
     pub events: TopicCount,
-    /// Drains that found the heartbeat buffer full (a restart may have gone unnoticed).
-    pub heartbeat_full: u64,
+    /// Heartbeats are not recorded; their drains count full buffers (a restart may have gone
+    /// unnoticed).
+    pub heartbeats: TopicCount,
     /// Samples dropped because the writer thread was [`QUEUE_ENTRIES`] behind.
     pub queue_full: u64,
     /// Samples that could not be received from a channel.
@@ -257,7 +258,8 @@ impl std::fmt::Display for RecorderCounts {
              gaze_samples={} link_health={} latency_rows={} events={} gaps_frames={} \
              gaps_heatmaps={} gaps_attention={} gaps_masks={} gaps_robot_states={} \
              full_frames={} full_heatmaps={} full_attention={} full_masks={} \
-             full_robot_states={} full_gaze_samples={} queue_full={} receive_errors={} lost={}",
+             full_robot_states={} full_gaze_samples={} full_heartbeats={} queue_full={} \
+             receive_errors={} lost={}",
             self.frames.written,
             self.heatmaps.written,
             self.attention.written,
@@ -278,6 +280,7 @@ impl std::fmt::Display for RecorderCounts {
             self.masks.full,
             self.robot_states.full,
             self.gaze_samples.full,
+            self.heartbeats.full,
             self.queue_full,
             self.receive_errors,
             self.lost()
@@ -701,142 +704,102 @@ impl Recorder {
             .drained(n, channels::Masks::CAPACITY.subscriber_buffer);
     }
 
+    /// Everything queued on the value channel `input` picks, the drain counted on `topic`.
+    fn drain<C: ValueChannel>(
+        &mut self,
+        input: fn(&Inputs) -> &ValueSubscriber<C>,
+        topic: fn(&mut RecorderCounts) -> &mut TopicCount,
+        what: &str,
+    ) -> Vec<C::Msg> {
+        let mut got = Vec::new();
+        loop {
+            match input(&self.inputs).receive() {
+                Ok(Some(message)) => got.push(message),
+                Ok(None) => break,
+                Err(e) => {
+                    self.receive_error(what, e);
+                    break;
+                }
+            }
+        }
+        topic(&mut self.counts).drained(got.len(), C::CAPACITY.subscriber_buffer);
+        got
+    }
+
     fn take_values(&mut self) {
-        let mut n = 0;
-        loop {
-            match self.inputs.robot_states.receive() {
-                Ok(Some(state)) => {
-                    n += 1;
-                    self.robot_state(&state);
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.receive_error("a robot state", e);
-                    break;
-                }
+        for state in self.drain(
+            |i| &i.robot_states,
+            |c| &mut c.robot_states,
+            "a robot state",
+        ) {
+            self.robot_state(&state);
+        }
+        for s in self.drain(
+            |i| &i.gaze_samples,
+            |c| &mut c.gaze_samples,
+            "a gaze sample",
+        ) {
+            self.counts.gaze_samples.take_unsequenced();
+            let record = GazeSampleRecord {
+                t_ns: s.t_ns,
+                x_px: s.x_px,
+                y_px: s.y_px,
+                valid: s.valid != 0,
+            };
+            let wall = self.wall_ns(s.t_ns);
+            self.send(Entry::GazeSample(Box::new(record), wall));
+        }
+        let received = self.wall_ns(russ_core::monotonic_ns());
+        for h in self.drain(
+            |i| &i.link_health,
+            |c| &mut c.link_health,
+            "a link health report",
+        ) {
+            self.counts.link_health.take_unsequenced();
+            let record = LinkHealthRecord {
+                t_ns: h.t_ns,
+                pid: h.pid,
+                side: h.side,
+                counts: h.counts,
+                replies_on_time: h.replies_on_time,
+                replies_late: h.replies_late,
+                replies_missing: h.replies_missing,
+                schedule_overruns: h.schedule_overruns,
+                session_drops: h.session_drops,
+            };
+            self.send(Entry::LinkHealth(Box::new(record), received));
+        }
+        for snapshot in self.drain(|i| &i.latency, |c| &mut c.latency_rows, "a latency table") {
+            for row in snapshot.rows() {
+                self.counts.latency_rows.take_unsequenced();
+                let record = LatencyRecord {
+                    t_ns: snapshot.t_ns,
+                    process: name_str(&snapshot.process).to_string(),
+                    pid: snapshot.pid,
+                    row: name_str(&row.name).to_string(),
+                    count: row.count,
+                    p50_ns: row.p50_ns,
+                    p90_ns: row.p90_ns,
+                    p99_ns: row.p99_ns,
+                    p999_ns: row.p999_ns,
+                    max_ns: row.max_ns,
+                    misses: row.misses,
+                    budget_ns: snapshot.budget_ns,
+                };
+                self.send(Entry::Latency(Box::new(record), received));
             }
         }
-        self.counts
-            .robot_states
-            .drained(n, channels::RobotStates::CAPACITY.subscriber_buffer);
-        let mut n = 0;
-        loop {
-            match self.inputs.gaze_samples.receive() {
-                Ok(Some(s)) => {
-                    n += 1;
-                    self.counts.gaze_samples.take_unsequenced();
-                    let record = GazeSampleRecord {
-                        t_ns: s.t_ns,
-                        x_px: s.x_px,
-                        y_px: s.y_px,
-                        valid: s.valid != 0,
-                    };
-                    let wall = self.wall_ns(s.t_ns);
-                    self.send(Entry::GazeSample(Box::new(record), wall));
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.receive_error("a gaze sample", e);
-                    break;
-                }
+        for beat in self.drain(|i| &i.heartbeats, |c| &mut c.heartbeats, "a heartbeat") {
+            let name = name_str(&beat.service).to_string();
+            match self.pids.insert(name.clone(), beat.pid) {
+                None => self.event(beat.t_ns, 2, &format!("{name} running (pid {})", beat.pid)),
+                Some(old) if old != beat.pid => self.event(
+                    beat.t_ns,
+                    3,
+                    &format!("{name} restarted (pid {old} -> {})", beat.pid),
+                ),
+                Some(_) => {}
             }
-        }
-        self.counts
-            .gaze_samples
-            .drained(n, channels::GazeSamples::CAPACITY.subscriber_buffer);
-        let mut n = 0;
-        loop {
-            match self.inputs.link_health.receive() {
-                Ok(Some(h)) => {
-                    n += 1;
-                    self.counts.link_health.take_unsequenced();
-                    let record = LinkHealthRecord {
-                        t_ns: h.t_ns,
-                        pid: h.pid,
-                        side: h.side,
-                        counts: h.counts,
-                        replies_on_time: h.replies_on_time,
-                        replies_late: h.replies_late,
-                        replies_missing: h.replies_missing,
-                        schedule_overruns: h.schedule_overruns,
-                        session_drops: h.session_drops,
-                    };
-                    let wall = self.wall_ns(russ_core::monotonic_ns());
-                    self.send(Entry::LinkHealth(Box::new(record), wall));
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.receive_error("a link health report", e);
-                    break;
-                }
-            }
-        }
-        self.counts
-            .link_health
-            .drained(n, channels::LinkHealths::CAPACITY.subscriber_buffer);
-        let mut n = 0;
-        loop {
-            match self.inputs.latency.receive() {
-                Ok(Some(snapshot)) => {
-                    n += 1;
-                    let wall = self.wall_ns(russ_core::monotonic_ns());
-                    for row in snapshot.rows() {
-                        self.counts.latency_rows.take_unsequenced();
-                        let record = LatencyRecord {
-                            t_ns: snapshot.t_ns,
-                            process: name_str(&snapshot.process).to_string(),
-                            pid: snapshot.pid,
-                            row: name_str(&row.name).to_string(),
-                            count: row.count,
-                            p50_ns: row.p50_ns,
-                            p90_ns: row.p90_ns,
-                            p99_ns: row.p99_ns,
-                            p999_ns: row.p999_ns,
-                            max_ns: row.max_ns,
-                            misses: row.misses,
-                            budget_ns: snapshot.budget_ns,
-                        };
-                        self.send(Entry::Latency(Box::new(record), wall));
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.receive_error("a latency table", e);
-                    break;
-                }
-            }
-        }
-        self.counts
-            .latency_rows
-            .drained(n, channels::Latency::CAPACITY.subscriber_buffer);
-        let mut n = 0;
-        loop {
-            match self.inputs.heartbeats.receive() {
-                Ok(Some(beat)) => {
-                    n += 1;
-                    let name = name_str(&beat.service).to_string();
-                    let previous = self.pids.insert(name.clone(), beat.pid);
-                    match previous {
-                        None => {
-                            self.event(beat.t_ns, 2, &format!("{name} running (pid {})", beat.pid))
-                        }
-                        Some(old) if old != beat.pid => self.event(
-                            beat.t_ns,
-                            3,
-                            &format!("{name} restarted (pid {old} -> {})", beat.pid),
-                        ),
-                        Some(_) => {}
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.receive_error("a heartbeat", e);
-                    break;
-                }
-            }
-        }
-        if n >= channels::Heartbeats::CAPACITY.subscriber_buffer {
-            self.counts.heartbeat_full += 1;
         }
     }
 
