@@ -376,3 +376,41 @@ pub fn sim_config(dir: &std::path::Path, domain: &str, set: &[(&str, &str)]) -> 
     std::fs::write(&path, out).expect("write the test config");
     path
 }
+
+/// Every topic the recorder writes in a simulated system.
+pub const RECORDED_TOPICS: [&str; 14] = [
+    "/frame",
+    "/probe",
+    "/frame/info",
+    "/gaze/heatmap",
+    "/gaze/sample",
+    "/attention",
+    "/mask",
+    "/mask/result",
+    "/robot/state",
+    "/link/health",
+    "/latency",
+    "/events",
+    "/sim/truth",
+    "/sim/operator",
+];
+
+/// An MCAP file's messages per topic, and whether each topic's log times never went back,
+/// read with the `mcap` crate.
+pub fn recorded_topics(path: &std::path::Path) -> std::collections::BTreeMap<String, (u64, bool)> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut topics: std::collections::BTreeMap<String, (u64, bool, u64)> = Default::default();
+    for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+        let message = message.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let entry = topics
+            .entry(message.channel.topic.clone())
+            .or_insert((0, true, 0));
+        entry.0 += 1;
+        entry.1 &= message.log_time >= entry.2;
+        entry.2 = message.log_time;
+    }
+    topics
+        .into_iter()
+        .map(|(topic, (n, monotonic, _))| (topic, (n, monotonic)))
+        .collect()
+}

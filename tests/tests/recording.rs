@@ -2,8 +2,7 @@
 //! domain and run folder, the scan autostarted), and `russ record` beside it: both files read
 //! back with the `mcap` crate, every topic present with increasing log times, nothing lost.
 
-use russ_tests::{Peer, bin, sim_config, unique_domain};
-use std::collections::BTreeMap;
+use russ_tests::{Peer, RECORDED_TOPICS, bin, recorded_topics, sim_config, unique_domain};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -13,43 +12,9 @@ fn config(dir: &Path, domain: &str) -> PathBuf {
     sim_config(dir, domain, &[("autostart_scan", "true")])
 }
 
-/// Messages per topic, and whether each topic's log times never went back.
-fn read_back(path: &Path) -> BTreeMap<String, (u64, bool)> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut topics: BTreeMap<String, (u64, bool, u64)> = BTreeMap::new();
-    for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
-        let message = message.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let entry = topics
-            .entry(message.channel.topic.clone())
-            .or_insert((0, true, 0));
-        entry.0 += 1;
-        entry.1 &= message.log_time >= entry.2;
-        entry.2 = message.log_time;
-    }
-    topics
-        .into_iter()
-        .map(|(topic, (n, monotonic, _))| (topic, (n, monotonic)))
-        .collect()
-}
-
-const TOPICS: [&str; 12] = [
-    "/frame",
-    "/probe",
-    "/frame/info",
-    "/gaze/heatmap",
-    "/gaze/sample",
-    "/attention",
-    "/mask",
-    "/mask/result",
-    "/robot/state",
-    "/link/health",
-    "/latency",
-    "/events",
-];
-
 fn check(path: &Path, seconds: f64) {
-    let topics = read_back(path);
-    for topic in TOPICS {
+    let topics = recorded_topics(path);
+    for topic in RECORDED_TOPICS {
         let (n, monotonic) = topics
             .get(topic)
             .copied()

@@ -272,7 +272,7 @@ pub struct CycleCounters {
 pub struct ControlCycle {
     session: ClientSession,
     controller: Controller,
-    params_budget_ns: u64,
+    vision_max_age_ns: u64,
     mask: Option<MaskInput>,
     /// The newest mask has not yet produced a command.
     mask_unused: bool,
@@ -313,7 +313,7 @@ impl ControlCycle {
     pub fn new(params: ControlParams) -> Self {
         ControlCycle {
             session: ClientSession::new(),
-            params_budget_ns: (params.vision_budget_ms * 1e6) as u64,
+            vision_max_age_ns: (params.vision_max_age_ms * 1e6) as u64,
             controller: Controller::new(params),
             mask: None,
             mask_unused: false,
@@ -516,7 +516,7 @@ impl ControlCycle {
         // Paused, the scan holds as on stale vision: x, y and the rotation, the force kept.
         let vision = self.mask.as_ref().map(|m| &m.vision).filter(|_| !paused);
         let fresh_vision = vision
-            .is_some_and(|v| received_ns.saturating_sub(v.capture_ns) <= self.params_budget_ns);
+            .is_some_and(|v| received_ns.saturating_sub(v.capture_ns) <= self.vision_max_age_ns);
         let action = Self::action(message);
         let command = match action {
             CycleAction::Silent => None,

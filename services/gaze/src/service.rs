@@ -4,7 +4,7 @@
 
 use crate::{GazeStats, HeatmapBuilder, InputError, ReplayInput, SimInput, UdpInput};
 use russ_core::latency::LatencyRecorder;
-use russ_core::messages::GazeSample;
+use russ_core::messages::{GazeSample, OperatorTruthSlot};
 use russ_core::{Stage, monotonic_ns};
 use russ_gaze::presence::{PresenceChange, PresenceTracker};
 use russ_gaze::{
@@ -67,6 +67,8 @@ pub struct GazeService {
     reporter: Reporter,
     points: Vec<GazePoint>,
     intended: Option<u8>,
+    /// The simulated operator's truth of the newest frame (zero unless simulated).
+    operator: OperatorTruthSlot,
     replay_done_reported: bool,
     seen_at_last_frame: u64,
     presence: PresenceTracker,
@@ -126,6 +128,7 @@ impl Service for GazeService {
             reporter: Reporter::default(),
             points: Vec::with_capacity(crate::heatmap::PENDING_POINTS),
             intended: None,
+            operator: OperatorTruthSlot::default(),
             replay_done_reported: false,
             seen_at_last_frame: 0,
             presence: PresenceTracker::new(gaze.silence_ms),
@@ -244,6 +247,12 @@ impl GazeService {
                     &mut self.ingest,
                     &mut self.points,
                 );
+                if let Some(t) = truth {
+                    self.operator = OperatorTruthSlot {
+                        intended_vessel: t.intended_vessel,
+                        glancing: u8::from(t.glancing),
+                    };
+                }
                 if let Some(truth) = truth
                     && self.intended != Some(truth.intended_vessel)
                 {
@@ -290,7 +299,7 @@ impl GazeService {
             Some(PresenceChange::GazeBack { .. }) => tracing::info!("gaze: first usable sample"),
             None => {}
         }
-        let (builder, side) = (&mut self.builder, self.side);
+        let (builder, side, operator) = (&mut self.builder, self.side, self.operator);
         let mut rendered = None;
         let sent = self.heatmaps.publish(|h, payload| {
             let made = builder.render_frame(capture_ns, payload);
@@ -300,6 +309,7 @@ impl GazeService {
             h.height = side;
             h.n_samples = u32::try_from(samples_in_frame).unwrap_or(u32::MAX);
             h.gaze = gaze;
+            h.operator = operator;
             if let Ok(made) = &made {
                 h.n_valid = made.on_map as u32;
             }

@@ -1,6 +1,8 @@
 //! The recorder: every channel of a running system into one MCAP file, with Foxglove's
-//! well-known schemas where they fit and the project's own (protobuf, from the `Encode`
-//! derive) for the rest (`docs/ARCHITECTURE.md`, recording).
+//! well-known schemas (protobuf) where they fit and the project's own records for the rest:
+//! JSON with a JSON Schema derived from the record type, which Foxglove shows as it shows any
+//! message and `russ report` reads back with the same types (`docs/ARCHITECTURE.md`,
+//! recording). The file's `russ.config` metadata holds the system config it ran with.
 //!
 //! | topic | schema | from |
 //! |---|---|---|
@@ -16,6 +18,8 @@
 //! | `/link/health` | [`LinkHealthRecord`] | `russ/link-health` |
 //! | `/latency` | [`LatencyRecord`] (one per row) | `russ/latency` |
 //! | `/events` | `foxglove.Log` | session changes, service starts and restarts, gaps |
+//! | `/sim/truth` | [`SimTruthRecord`] | `russ/sim-truth`: the simulator's vessels per frame |
+//! | `/sim/operator` | [`OperatorRecord`] | the simulated operator's intention per frame |
 //!
 //! Log times are wall-clock (CLOCK_REALTIME) nanoseconds, which Foxglove shows as dates: a
 //! monotonic time moved by the offset between the two clocks taken when the recorder started.
@@ -44,6 +48,8 @@ use russ_ipc::{
     ChannelOpenError, Ipc, Shape, SliceChannel, SliceSubscriber, ValueChannel, ValueSubscriber,
     channels,
 };
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -78,7 +84,7 @@ fn stamps(trace: &Trace) -> [u64; 2 * Stage::COUNT] {
 }
 
 /// `/frame/info`.
-#[derive(Debug, Clone, foxglove::Encode)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FrameRecord {
     pub seq: u64,
     pub capture_ns: u64,
@@ -94,7 +100,7 @@ pub struct FrameRecord {
 }
 
 /// `/gaze/sample`.
-#[derive(Debug, Clone, foxglove::Encode)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct GazeSampleRecord {
     pub t_ns: u64,
     pub x_px: f32,
@@ -103,7 +109,7 @@ pub struct GazeSampleRecord {
 }
 
 /// `/mask/result`.
-#[derive(Debug, Clone, foxglove::Encode)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MaskRecord {
     pub seq: u64,
     pub capture_ns: u64,
@@ -123,7 +129,7 @@ pub struct MaskRecord {
 }
 
 /// `/robot/state`: the controller's view at one FRI cycle.
-#[derive(Debug, Clone, foxglove::Encode)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RobotStateRecord {
     pub t_ns: u64,
     pub fri_sequence: u32,
@@ -147,7 +153,7 @@ pub struct RobotStateRecord {
 }
 
 /// `/link/health`.
-#[derive(Debug, Clone, foxglove::Encode)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct LinkHealthRecord {
     pub t_ns: u64,
     pub pid: u32,
@@ -163,7 +169,7 @@ pub struct LinkHealthRecord {
 }
 
 /// `/latency`: one row of a service's latency table.
-#[derive(Debug, Clone, foxglove::Encode)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct LatencyRecord {
     pub t_ns: u64,
     pub process: String,
@@ -178,6 +184,36 @@ pub struct LatencyRecord {
     pub misses: u64,
     pub budget_ns: u64,
 }
+
+/// One vessel of [`SimTruthRecord`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct VesselRecord {
+    pub id: u8,
+    pub area_px: u32,
+    pub centroid_px: [f32; 2],
+    /// `[lateral from the image centre, depth]`.
+    pub centroid_mm: [f32; 2],
+}
+
+/// `/sim/truth`: the vessels the simulator rendered into frame `seq`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SimTruthRecord {
+    pub seq: u64,
+    pub capture_ns: u64,
+    pub vessels: Vec<VesselRecord>,
+}
+
+/// `/sim/operator`: what the simulated operator meant while frame `seq` was shown.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct OperatorRecord {
+    pub seq: u64,
+    pub capture_ns: u64,
+    pub intended_vessel: u8,
+    pub glancing: bool,
+}
+
+/// The metadata record holding the config a recording ran with (key `toml`).
+pub const CONFIG_METADATA: &str = "russ.config";
 
 /// Samples written, sequence gaps and full buffers of one topic.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -233,6 +269,8 @@ pub struct RecorderCounts {
     pub link_health: TopicCount,
     pub latency_rows: TopicCount,
     pub events: TopicCount,
+    pub sim_truth: TopicCount,
+    pub operator: TopicCount,
     /// Heartbeats are not recorded; their drains count full buffers (a restart may have gone
     /// unnoticed).
     pub heartbeats: TopicCount,
@@ -243,10 +281,10 @@ pub struct RecorderCounts {
 }
 
 impl RecorderCounts {
-    /// Samples the recorder lost for certain: frames and heatmaps missing from their sequence,
-    /// and entries the writer's queue refused.
+    /// Samples the recorder lost for certain: frames, heatmaps and simulator truths missing
+    /// from their sequence, and entries the writer's queue refused.
     pub fn lost(&self) -> u64 {
-        self.frames.gaps + self.heatmaps.gaps + self.queue_full
+        self.frames.gaps + self.heatmaps.gaps + self.sim_truth.gaps + self.queue_full
     }
 }
 
@@ -255,8 +293,8 @@ impl std::fmt::Display for RecorderCounts {
         write!(
             f,
             "recorder counters: frames={} heatmaps={} attention={} masks={} robot_states={} \
-             gaze_samples={} link_health={} latency_rows={} events={} gaps_frames={} \
-             gaps_heatmaps={} gaps_attention={} gaps_masks={} gaps_robot_states={} \
+             gaze_samples={} link_health={} latency_rows={} events={} sim_truth={} operator={} \
+             gaps_frames={} gaps_heatmaps={} gaps_sim_truth={} gaps_attention={} gaps_masks={} gaps_robot_states={} \
              full_frames={} full_heatmaps={} full_attention={} full_masks={} \
              full_robot_states={} full_gaze_samples={} full_heartbeats={} queue_full={} \
              receive_errors={} lost={}",
@@ -269,8 +307,11 @@ impl std::fmt::Display for RecorderCounts {
             self.link_health.written,
             self.latency_rows.written,
             self.events.written,
+            self.sim_truth.written,
+            self.operator.written,
             self.frames.gaps,
             self.heatmaps.gaps,
+            self.sim_truth.gaps,
             self.attention.gaps,
             self.masks.gaps,
             self.robot_states.gaps,
@@ -309,6 +350,8 @@ struct Topics {
     link_health: Channel<LinkHealthRecord>,
     latency: Channel<LatencyRecord>,
     events: Channel<Log>,
+    sim_truth: Channel<SimTruthRecord>,
+    operator: Channel<OperatorRecord>,
 }
 
 /// One sample on its way to the writer thread, with its log time (wall-clock ns).
@@ -325,6 +368,8 @@ enum Entry {
     LinkHealth(Box<LinkHealthRecord>, u64),
     Latency(Box<LatencyRecord>, u64),
     Event(Box<Log>, u64),
+    SimTruth(Box<SimTruthRecord>, u64),
+    Operator(Box<OperatorRecord>, u64),
 }
 
 /// The writer thread's nice value: encoding and compressing yield to every other service, while
@@ -361,6 +406,8 @@ impl Topics {
                 Entry::LinkHealth(m, t) => self.link_health.log_with_time(&m, t),
                 Entry::Latency(m, t) => self.latency.log_with_time(&m, t),
                 Entry::Event(m, t) => self.events.log_with_time(&m, t),
+                Entry::SimTruth(m, t) => self.sim_truth.log_with_time(&m, t),
+                Entry::Operator(m, t) => self.operator.log_with_time(&m, t),
             }
         }
     }
@@ -376,6 +423,7 @@ struct Inputs {
     link_health: ValueSubscriber<channels::LinkHealths>,
     latency: ValueSubscriber<channels::Latency>,
     heartbeats: ValueSubscriber<channels::Heartbeats>,
+    sim_truth: SliceSubscriber<channels::SimTruth>,
 }
 
 /// An open recording: this side receives and copies, a writer thread encodes, compresses and
@@ -404,8 +452,14 @@ fn realtime_ns() -> i128 {
 }
 
 impl Recorder {
-    /// Creates the MCAP file at `path` and subscribes to every channel on `ipc`.
-    pub fn open(ipc: &Ipc, sizes: RecordedSizes, path: &Path) -> Result<Self, RecorderError> {
+    /// Creates the MCAP file at `path`, with `config_toml` (the system config the recorded
+    /// services run with) as its [`CONFIG_METADATA`], and subscribes to every channel on `ipc`.
+    pub fn open(
+        ipc: &Ipc,
+        sizes: RecordedSizes,
+        config_toml: &str,
+        path: &Path,
+    ) -> Result<Self, RecorderError> {
         let inputs = Inputs {
             frames: ipc.subscriber::<channels::Frames>(sizes.frame)?,
             heatmaps: ipc.subscriber::<channels::GazeHeatmaps>(sizes.heatmap)?,
@@ -416,6 +470,7 @@ impl Recorder {
             link_health: ipc.value_subscriber::<channels::LinkHealths>()?,
             latency: ipc.value_subscriber::<channels::Latency>()?,
             heartbeats: ipc.value_subscriber::<channels::Heartbeats>()?,
+            sim_truth: ipc.subscriber::<channels::SimTruth>(sizes.frame)?,
         };
         let context = Context::new();
         let options = foxglove::McapWriteOptions::default()
@@ -424,6 +479,15 @@ impl Recorder {
         let writer = context
             .mcap_writer_with_options(options)
             .create_new_buffered_file(path)
+            .map_err(|source| RecorderError::Create {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        writer
+            .write_metadata(
+                CONFIG_METADATA,
+                BTreeMap::from([("toml".to_string(), config_toml.to_string())]),
+            )
             .map_err(|source| RecorderError::Create {
                 path: path.to_path_buf(),
                 source,
@@ -442,6 +506,8 @@ impl Recorder {
             link_health: channel("/link/health").build(),
             latency: channel("/latency").build(),
             events: channel("/events").build(),
+            sim_truth: channel("/sim/truth").build(),
+            operator: channel("/sim/operator").build(),
         };
         let (queue, entries) = crossbeam_channel::bounded(QUEUE_ENTRIES);
         let writer_thread = std::thread::Builder::new()
@@ -528,6 +594,7 @@ impl Recorder {
         self.take_heatmaps();
         self.take_attention();
         self.take_masks();
+        self.take_sim_truth();
         self.take_values();
         self.written() - before
     }
@@ -543,6 +610,8 @@ impl Recorder {
             + c.link_health.written
             + c.latency_rows.written
             + c.events.written
+            + c.sim_truth.written
+            + c.operator.written
     }
 
     fn receive_error(&mut self, what: &str, e: impl std::fmt::Display) {
@@ -631,6 +700,16 @@ impl Recorder {
             let image = self.image(h.trace.capture_ns, h.width, h.height, "32FC1", data);
             let wall = self.wall_ns(h.trace.capture_ns);
             self.send(Entry::Heatmap(Box::new(image), wall));
+            if h.operator.intended_vessel != 0 {
+                self.counts.operator.take(h.trace.seq);
+                let record = OperatorRecord {
+                    seq: h.trace.seq,
+                    capture_ns: h.trace.capture_ns,
+                    intended_vessel: h.operator.intended_vessel,
+                    glancing: h.operator.glancing != 0,
+                };
+                self.send(Entry::Operator(Box::new(record), wall));
+            }
         }
         self.counts
             .heatmaps
@@ -702,6 +781,40 @@ impl Recorder {
         self.counts
             .masks
             .drained(n, channels::Masks::CAPACITY.subscriber_buffer);
+    }
+
+    fn take_sim_truth(&mut self) {
+        let mut n = 0;
+        loop {
+            let truth = match self.inputs.sim_truth.receive() {
+                Ok(Some(truth)) => truth,
+                Ok(None) => break,
+                Err(e) => return self.receive_error("a simulator truth", e),
+            };
+            n += 1;
+            let h = *truth.header();
+            drop(truth);
+            self.counts.sim_truth.take(h.trace.seq);
+            let count = (h.n_vessels as usize).min(h.vessels.len());
+            let record = SimTruthRecord {
+                seq: h.trace.seq,
+                capture_ns: h.trace.capture_ns,
+                vessels: h.vessels[..count]
+                    .iter()
+                    .map(|v| VesselRecord {
+                        id: v.id,
+                        area_px: v.area_px,
+                        centroid_px: v.centroid_px,
+                        centroid_mm: v.centroid_mm,
+                    })
+                    .collect(),
+            };
+            let wall = self.wall_ns(h.trace.capture_ns);
+            self.send(Entry::SimTruth(Box::new(record), wall));
+        }
+        self.counts
+            .sim_truth
+            .drained(n, channels::SimTruth::CAPACITY.subscriber_buffer);
     }
 
     /// Everything queued on the value channel `input` picks, the drain counted on `topic`.

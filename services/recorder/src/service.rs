@@ -19,6 +19,11 @@ russ_service::sections! {
 pub enum ServiceError {
     #[error(transparent)]
     Recorder(#[from] RecorderError),
+    #[error("cannot read the config {path} to keep it in the recording: {source}")]
+    Config {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot create the recording folder {path}: {source}")]
     Folder {
         path: PathBuf,
@@ -56,7 +61,12 @@ impl Service for RecorderService {
             heatmap: Shape::image(s.history_size, s.history_size),
             mask: Shape::image(s.segmenter_size, s.segmenter_size),
         };
-        let recorder = Recorder::open(&ctx.ipc, sizes, &path)?;
+        let config_toml =
+            std::fs::read_to_string(&ctx.config_path).map_err(|source| ServiceError::Config {
+                path: ctx.config_path.clone(),
+                source,
+            })?;
+        let recorder = Recorder::open(&ctx.ipc, sizes, &config_toml, &path)?;
         tracing::info!("recording to {}", path.display());
         Ok(RecorderService {
             recorder: Some(recorder),

@@ -28,7 +28,7 @@
 pub mod arrival;
 pub mod service;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Vector3, Vector6};
 use russ_core::messages::{Pose, ProbeTruth, RobotAppRequest};
 use russ_robot::config::{OverlayStart, RobotSection};
 use russ_robot::fri::{
@@ -239,14 +239,6 @@ struct Application {
     ready_since_ns: Option<u64>,
 }
 
-/// Converts a pose given as position and roll-pitch-yaw into an isometry.
-pub fn pose_from_rpy(position_m: &[f64; 3], rpy_rad: &[f64; 3]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(position_m[0], position_m[1], position_m[2]),
-        UnitQuaternion::from_euler_angles(rpy_rad[0], rpy_rad[1], rpy_rad[2]),
-    )
-}
-
 impl RobotSim {
     /// The simulator of `config` (`[robot]` and `[sim]`), arm at home, session open
     /// (MONITORING_WAIT) and the robot application about to start its overlay motion as
@@ -264,10 +256,7 @@ impl RobotSim {
             kinematics: Kinematics::new(&robot.control.tool),
             contact_model,
             phantom,
-            phantom_in_base: pose_from_rpy(
-                &robot.sim.phantom_position_m,
-                &robot.sim.phantom_rotation_rpy_rad,
-            ),
+            phantom_in_base: robot.sim.phantom_in_base(),
             period_s: f64::from(robot.session.send_period_ms) * 1e-3,
             max_command_speed_fraction: robot.sim.max_command_speed_fraction,
             safety: SafetyState::Normal,
@@ -657,6 +646,7 @@ impl RobotSim {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
     use russ_robot::fri::{COMMAND_MESSAGE_ID, CommandData, FriBuffer, MessageHeader};
 
     fn command_bytes(reflected: u32, sequence: u32, q: &JointArray) -> Vec<u8> {

@@ -1,8 +1,8 @@
 //! `russ demo`: the main job in one command. Starts every service of the config under the
 //! supervisor (`russ up`, its log in `OUT/system.log`), starts the scan once the robot is
 //! commandable, shows its progress on the terminal (phase, distance, force, session, the
-//! end-to-end latency), stops everything when the scan is done, and prints a summary with the
-//! recording's path.
+//! end-to-end latency), stops everything when the scan is done, writes the scan report of the
+//! recording (`OUT/report.html`, `OUT/summary.json`, [`crate::report`]) and prints its summary.
 
 use crate::experiment::{System, set_toml_key};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -30,6 +30,10 @@ pub struct DemoArgs {
     /// `<run_dir>/<domain>/demo-<unix s>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Scan without the orientation correction (`robot.control.k_theta_per_s = 0`): the
+    /// baseline of the paper's Table II.
+    #[arg(long)]
+    pub no_correction: bool,
     /// Give up on a scan that has not finished after this long, s.
     #[arg(long, default_value_t = 240.0)]
     pub max_seconds: f64,
@@ -41,7 +45,6 @@ struct Seen {
     newest: Option<RobotState>,
     scan_started: Option<Instant>,
     scan_ended: Option<Instant>,
-    session_drops: u64,
     /// The controller's end-to-end row: p50, p99, max (ns), count, budget misses.
     end_to_end: Option<(u64, u64, u64, u64, u64)>,
 }
@@ -62,9 +65,20 @@ fn demo_config(
     if let Some(seed) = args.seed {
         text = set_toml_key(&text, "gaze.operator", "seed", &seed.to_string());
     }
+    if args.no_correction {
+        text = set_toml_key(&text, "robot.control", "k_theta_per_s", "0.0");
+    }
     if let Some(estimator) = &args.estimator {
         text = set_toml_key(&text, "models", "estimator", &toml_string(estimator));
     }
+    // The recording goes with the demo's other files, and with no other recording.
+    let out_dir = std::fs::canonicalize(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    text = set_toml_key(
+        &text,
+        "recorder",
+        "dir",
+        &toml_string(&out_dir.display().to_string()),
+    );
     if let Ok(manifest) = std::fs::canonicalize(&base.models.runtime.manifest) {
         let manifest = toml_string(&manifest.display().to_string());
         text = set_toml_key(&text, "models.runtime", "manifest", &manifest);
@@ -128,12 +142,6 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
             ));
         }
         while let Some(state) = states.receive()? {
-            if let Some(previous) = seen.newest
-                && previous.session_state == SessionState::CommandingActive.to_wire() as u8
-                && state.session_state != previous.session_state
-            {
-                seen.session_drops += 1;
-            }
             seen.newest = Some(state);
         }
         while let Some(snapshot) = latency.receive()? {
@@ -176,10 +184,14 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
     // This node goes first: stopping, the supervisor removes the domain's files.
     drop((states, latency, requests, ipc));
     system.stop();
-    let summary = summary(&seen, started, length_mm, &run_dir, outcome.is_ok());
-    std::fs::write(out.join("summary.txt"), &summary)
-        .map_err(|e| format!("{}: {e}", out.display()))?;
-    print!("{summary}");
+    println!("{}", headline(&seen, started, length_mm, outcome.is_ok()));
+    let recording = newest_recording(&out)
+        .ok_or_else(|| format!("no recording in {}; see {}", out.display(), log.display()))?;
+    let report = crate::report::make(&recording, &out)?;
+    println!("{}", crate::report::summary_lines(&report.summary));
+    println!("  recording: {}", recording.display());
+    println!("  report:    {}", report.html.display());
+    println!("  summary:   {}", report.summary_json.display());
     outcome.map_err(Into::into)
 }
 
@@ -218,16 +230,10 @@ fn newest_recording(dir: &Path) -> Option<PathBuf> {
         .max()
 }
 
-fn summary(
-    seen: &Seen,
-    started: Instant,
-    length_mm: f64,
-    run_dir: &Path,
-    completed: bool,
-) -> String {
-    let mut s = String::new();
+/// The demo's own line: whether and when the scan finished.
+fn headline(seen: &Seen, started: Instant, length_mm: f64, completed: bool) -> String {
     let scanned_mm = seen.newest.map_or(0.0, |st| st.scanned_m * 1e3);
-    s += &format!(
+    let mut s = format!(
         "russ demo: scan {} after {:.0} s: {scanned_mm:.1} of {length_mm:.0} mm",
         if completed {
             "completed"
@@ -238,26 +244,6 @@ fn summary(
     );
     if let (Some(a), Some(b)) = (seen.scan_started, seen.scan_ended) {
         s += &format!(" (the sweep took {:.1} s)", (b - a).as_secs_f64());
-    }
-    s += "\n";
-    match seen.end_to_end {
-        Some((p50, p99, max, count, misses)) => {
-            s += &format!(
-                "  end-to-end (capture -> first command): p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {count} frames, {misses} over the budget\n",
-                p50 as f64 * 1e-6,
-                p99 as f64 * 1e-6,
-                max as f64 * 1e-6
-            )
-        }
-        None => s += "  end-to-end: no latency table from the controller\n",
-    }
-    s += &format!(
-        "  FRI session left COMMANDING_ACTIVE {} time(s)\n",
-        seen.session_drops
-    );
-    match newest_recording(run_dir) {
-        Some(path) => s += &format!("  recording: {}\n", path.display()),
-        None => s += &format!("  recording: none found in {}\n", run_dir.display()),
     }
     s
 }

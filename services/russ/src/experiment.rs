@@ -465,7 +465,7 @@ fn run_once(
     std::fs::write(&config_path, &text).map_err(io_error(config_path.display().to_string()))?;
     let phantom = Phantom::new(&config.sim.phantom)
         .map_err(|e| ExperimentError::Config(format!("sim.phantom: {e}")))?;
-    let budget_ns = (config.robot.control.vision_budget_ms * 1e6) as u64;
+    let budget_ns = (config.robot.control.vision_max_age_ms * 1e6) as u64;
     let force_setpoint_n = config.robot.control.force_setpoint_n;
     let expected_scan_s = config.robot.control.scan_length_m / config.robot.control.scan_speed_m_s;
 

@@ -63,6 +63,14 @@ enum Cmd {
     },
     /// The main job: start the simulated system, perform one whole scan, stop, and summarise.
     Demo(russ::demo::DemoArgs),
+    /// The scan report of a recording: `OUT/report.html`, `OUT/summary.json`, the plots.
+    Report {
+        /// A recording of russ-recorder or `russ record`.
+        recording: PathBuf,
+        /// Where the report goes (default: beside the recording, `<name>-report/`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Record a running system's channels to an MCAP file until SIGINT (or `--seconds`).
     Record {
         #[arg(long)]
@@ -125,8 +133,22 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
             out,
             seconds,
         } => {
-            let (cfg, _, domain) = load(config)?;
-            println!("{}", russ::record::run(&cfg, &domain, &out, seconds)?);
+            let (cfg, path, domain) = load(config)?;
+            println!(
+                "{}",
+                russ::record::run(&cfg, &path, &domain, &out, seconds)?
+            );
+            Ok(())
+        }
+        Cmd::Report { recording, out } => {
+            let out = out.unwrap_or_else(|| {
+                let stem = recording.file_stem().unwrap_or_default().to_string_lossy();
+                recording.with_file_name(format!("{stem}-report"))
+            });
+            let report = russ::report::make(&recording, &out)?;
+            println!("{}", russ::report::summary_lines(&report.summary));
+            println!("report: {}", report.html.display());
+            println!("summary: {}", report.summary_json.display());
             Ok(())
         }
         Cmd::Sim(cmd) => russ::sim_cmd::run_sim(cmd),

@@ -9,9 +9,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Records `domain`'s channels to `out`; returns the closing counters line.
+/// Records `domain`'s channels to `out`, with the config at `config_path` (which `cfg` was
+/// loaded from) as the recording's metadata; returns the closing counters line.
 pub fn run(
     cfg: &SystemConfig,
+    config_path: &Path,
     domain: &Domain,
     out: &Path,
     seconds: Option<f64>,
@@ -28,7 +30,9 @@ pub fn run(
         heatmap: Shape::image(s.history_size, s.history_size),
         mask: Shape::image(s.segmenter_size, s.segmenter_size),
     };
-    let mut recorder = Recorder::open(&ipc, sizes, out)?;
+    let config_toml = std::fs::read_to_string(config_path)
+        .map_err(|e| format!("cannot read {}: {e}", config_path.display()))?;
+    let mut recorder = Recorder::open(&ipc, sizes, &config_toml, out)?;
     eprintln!(
         "russ record: recording domain {} to {} until {}",
         domain.name(),

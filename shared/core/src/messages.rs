@@ -177,6 +177,21 @@ pub struct GazeHeatmapHeader {
     pub n_samples: u32,
     pub n_valid: u32,
     pub gaze: GazePresence,
+    /// The simulated operator's truth for the frame's interval; all zero when the gaze is
+    /// not simulated. For recordings and their reports only: no stage acts on it.
+    pub operator: OperatorTruthSlot,
+}
+
+/// What the simulated operator meant during one frame interval (`docs/ARCHITECTURE.md`,
+/// recording).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::OperatorTruthSlot")]
+pub struct OperatorTruthSlot {
+    /// The vessel the operator intended (0: not simulated).
+    pub intended_vessel: u8,
+    /// Non-zero when any sample of the interval belonged to a glance.
+    pub glancing: u8,
 }
 
 /// Header of the estimator's input; payload: the gaze window (`frames * height * width` f32,

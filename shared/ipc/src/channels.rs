@@ -88,7 +88,7 @@ slice_channel!(
 );
 slice_channel!(
     /// The simulator's per-frame truth, published beside each simulated frame.
-    SimTruth, "russ/sim-truth", SimTruthHeader, u8, PER_FRAME
+    SimTruth, "russ/sim-truth", SimTruthHeader, u8, PER_FRAME_RECORDED
 );
 slice_channel!(
     /// One raw gaze heatmap per frame.

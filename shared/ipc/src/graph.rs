@@ -81,7 +81,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/sim-truth",
         carries: "simulator truth of a frame",
         publishers: &["grabber"],
-        subscribers: &[opt("gaze")],
+        subscribers: &[opt("gaze"), opt("recorder")],
         many_publishers: false,
     },
     ChannelSpec {

@@ -227,6 +227,18 @@ pub enum OverlayStart {
     Manual,
 }
 
+impl RobotSimParams {
+    /// The phantom frame in the robot base frame.
+    pub fn phantom_in_base(&self) -> nalgebra::Isometry3<f64> {
+        let [x, y, z] = self.phantom_position_m;
+        let [roll, pitch, yaw] = self.phantom_rotation_rpy_rad;
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(x, y, z),
+            nalgebra::UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+        )
+    }
+}
+
 impl Default for RobotSimParams {
     fn default() -> Self {
         RobotSimParams {

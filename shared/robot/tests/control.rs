@@ -207,10 +207,11 @@ fn stale_or_missing_vision_holds_x_y_and_rotation_but_keeps_force() {
     let holds = sim.controller.counters().stale_vision_holds;
     // Push the surface 2 mm deeper: the force loop must follow while x and y stay.
     sim.tissue.surface_z_m -= 0.002;
+    let too_old_ns = ((test_params().vision_max_age_ms + 5.0) * 1e6) as u64;
     for cycle in 0..500 {
-        // 40 ms old (over the 36 ms budget) with a large error, or nothing at all.
+        // Older than the controller uses, with a large error, or nothing at all.
         let vision = if cycle % 2 == 0 {
-            Some((40_000_000, 0.01, 0.02))
+            Some((too_old_ns, 0.01, 0.02))
         } else {
             None
         };

@@ -356,7 +356,7 @@ impl Controller {
 
     fn vision_is_fresh(&self, vision: &VisionInput, now_ns: u64) -> bool {
         let age_ms = now_ns.saturating_sub(vision.capture_ns) as f64 * 1e-6;
-        age_ms <= self.params.vision_budget_ms
+        age_ms <= self.params.vision_max_age_ms
             && vision.lateral_error_m.is_finite()
             && vision.confidence_offset_m.is_finite()
     }

@@ -48,8 +48,12 @@ pub struct ControlParams {
     pub retract_speed_m_s: f64,
     /// Retract distance, m.
     pub retract_distance_m: f64,
-    /// Vision older than this is not used for motion (the 36 ms budget), ms.
-    pub vision_budget_ms: f64,
+    /// Vision older than this (since its frame's capture) is not used for motion, ms. The
+    /// newest mask is the one in use until the next arrives, so this is the frame-to-command
+    /// budget (36 ms) plus one frame interval (33 ms at 30 Hz): with the budget alone, a mask
+    /// that came in time would be dropped before the next one is due, and the scan would
+    /// advance and centre only part of each frame interval.
+    pub vision_max_age_ms: f64,
     /// Fraction of each joint's velocity limit a command step may use.
     pub velocity_safety_factor: f64,
     /// Lower corner of the box the probe tip must stay in, base frame, m.
@@ -86,7 +90,7 @@ impl Default for ControlParams {
             scan_length_m: 0.129,
             retract_speed_m_s: 0.01,
             retract_distance_m: 0.03,
-            vision_budget_ms: 36.0,
+            vision_max_age_ms: 70.0,
             velocity_safety_factor: 0.9,
             workspace_min_m: [-0.8, -0.8, 0.05],
             workspace_max_m: [0.8, 0.8, 1.2],
@@ -162,7 +166,7 @@ impl Validate for ControlParams {
         p.range(k("scan_length_m"), self.scan_length_m, 0.0, 0.5);
         p.range(k("retract_speed_m_s"), self.retract_speed_m_s, 1e-3, 0.1);
         p.range(k("retract_distance_m"), self.retract_distance_m, 0.0, 0.3);
-        p.range(k("vision_budget_ms"), self.vision_budget_ms, 1.0, 1000.0);
+        p.range(k("vision_max_age_ms"), self.vision_max_age_ms, 1.0, 1000.0);
         p.range(
             k("velocity_safety_factor"),
             self.velocity_safety_factor,
