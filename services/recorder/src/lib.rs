@@ -991,6 +991,55 @@ pub fn recording_file_name() -> String {
 mod tests {
     use super::*;
 
+    /// The recorder's topics with Foxglove's image schema, and the fields of those with the
+    /// project's records.
+    fn recorded(topic: &str) -> Option<Vec<String>> {
+        let fields = |schema: schemars::Schema| {
+            schema.as_value()["properties"]
+                .as_object()
+                .map(|p| p.keys().cloned().collect::<Vec<_>>())
+                .unwrap_or_default()
+        };
+        match topic {
+            "/frame" | "/gaze/heatmap" | "/attention" | "/mask" => Some(Vec::new()),
+            "/frame/info" => Some(fields(schemars::schema_for!(FrameRecord))),
+            "/mask/result" => Some(fields(schemars::schema_for!(MaskRecord))),
+            "/robot/state" => Some(fields(schemars::schema_for!(RobotStateRecord))),
+            "/link/health" => Some(fields(schemars::schema_for!(LinkHealthRecord))),
+            "/events" => Some(Vec::new()),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn the_shipped_foxglove_layout_shows_only_recorded_topics_and_fields() {
+        let layout: serde_json::Value =
+            serde_json::from_str(include_str!("../../../config/foxglove-layout.json")).unwrap();
+        let panels = layout["configById"].as_object().unwrap();
+        let mut checked = 0;
+        for (id, config) in panels {
+            let image = config["imageMode"]["imageTopic"].as_str();
+            let log = config["topicToRender"].as_str();
+            for topic in image.into_iter().chain(log) {
+                assert!(recorded(topic).is_some(), "{id}: {topic} is not recorded");
+                checked += 1;
+            }
+            for path in config["paths"].as_array().into_iter().flatten() {
+                let value = path["value"].as_str().unwrap();
+                let (topic, field) = value.split_once('.').unwrap();
+                let field = field.split('[').next().unwrap();
+                let fields =
+                    recorded(topic).unwrap_or_else(|| panic!("{id}: {topic} is not recorded"));
+                assert!(
+                    fields.iter().any(|f| f == field),
+                    "{id}: {topic} has no {field}: {fields:?}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked >= 8, "{checked} topics and paths in the layout");
+    }
+
     #[test]
     fn gaps_in_a_sequence_are_counted_and_a_restart_is_none() {
         let mut t = TopicCount::default();
