@@ -59,6 +59,8 @@ struct Commands {
     /// The first state of the current stretch of stale vision while scanning, commanding.
     stale_from: Option<RobotState>,
     stale: Stale,
+    /// Vision older than this the controller does not move on (`robot.control.vision_max_age_ms`).
+    vision_max_age_ns: u64,
 }
 
 /// What the probe did while vision was stale in the scan phase (the controller must hold x, y
@@ -75,12 +77,9 @@ struct Stale {
     force_off: f64,
 }
 
-/// The end-to-end budget (`system.budget_ms` of `config/sim.toml`), ns.
-const BUDGET_NS: u64 = 36_000_000;
-
 impl Commands {
     fn follow_stale(&mut self, state: &RobotState) {
-        let stale = state.vision_age_ns > BUDGET_NS
+        let stale = state.vision_age_ns > self.vision_max_age_ns
             && state.session_state == 4
             && ScanPhase::from_code(state.scan_state) == Some(ScanPhase::Scan);
         if !stale {
@@ -168,6 +167,12 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
         phase: None,
         stale_from: None,
         stale: Stale::default(),
+        vision_max_age_ns: (russ_system::SystemConfig::load(&config)
+            .unwrap()
+            .robot
+            .control
+            .vision_max_age_ms
+            * 1e6) as u64,
     };
     let deadline = Instant::now() + Duration::from_secs(60);
     while !matches!(commands.phase, Some(ScanPhase::Contact | ScanPhase::Scan)) {
@@ -241,7 +246,7 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
     );
     let stale = &commands.stale;
     eprintln!("while vision was stale in the scan: {stale:?}");
-    // Killing the grabber or the segmenter stops the masks for longer than the budget.
+    // Killing the grabber or the segmenter stops the masks for longer than that.
     assert!(
         stale.states > 100,
         "vision was never stale while scanning: {stale:?}"
