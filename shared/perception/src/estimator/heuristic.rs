@@ -15,7 +15,7 @@
 //!
 //! The output is a heatmap in `[0, 1]` at the segmenter's size: for a vessel, its mask blurred
 //! by a box of the paper's heatmap kernel (scaled), so it looks like the pseudo heatmaps the
-//! segmenter was trained with; for "elsewhere", the summed gaze outside every instance. With no
+//! segmenter was trained with; for "elsewhere", the window's summed gaze. With no
 //! target it is all zero, which asks the segmenter for every vessel.
 
 use crate::config::HeuristicParams;
@@ -25,8 +25,6 @@ use russ_vision::{ComponentLabeler, Connectivity, VisionError, resize_bilinear};
 /// Largest number of vessel instances voted over (the largest ones of the mask); more are
 /// segmentation noise, and a bounded count keeps the per-pixel attribution cheap.
 const MAX_CANDIDATES: usize = 8;
-/// Marks a pixel whose gaze belongs to no instance.
-const ELSEWHERE: u8 = u8::MAX;
 
 /// What the heuristic settled on for one window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,8 +77,6 @@ pub struct HeuristicEstimator {
     labeler: ComponentLabeler,
     /// Gaze summed over the dwell frames.
     dwell_map: Vec<f32>,
-    /// Per pixel: index of the candidate its gaze counts for, or [`ELSEWHERE`].
-    owner: Vec<u8>,
     /// The heatmap at history resolution, and the blur's intermediate.
     heat: Vec<f32>,
     blur_tmp: Vec<f32>,
@@ -114,7 +110,6 @@ impl HeuristicEstimator {
             kernel_px: scaled_kernel_px(params.reference_kernel_px as usize, side),
             labeler: ComponentLabeler::new(side, side)?,
             dwell_map: vec![0.0; n],
-            owner: vec![ELSEWHERE; n],
             heat: vec![0.0; n],
             blur_tmp: vec![0.0; n],
             candidates: [Candidate::default(); MAX_CANDIDATES],
@@ -283,7 +278,7 @@ impl HeuristicEstimator {
         let side = self.side;
         let mut elsewhere = 0.0;
         let candidates = &mut self.candidates[..self.n_candidates];
-        for (i, (&mass, owner)) in self.dwell_map.iter().zip(self.owner.iter_mut()).enumerate() {
+        for (i, &mass) in self.dwell_map.iter().enumerate() {
             let (x, y) = (i % side, i / side);
             let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
             let mut nearest: Option<(usize, f32)> = None;
@@ -298,14 +293,8 @@ impl HeuristicEstimator {
                 }
             }
             match nearest {
-                Some((k, _)) => {
-                    *owner = k as u8;
-                    candidates[k].dwell += mass;
-                }
-                None => {
-                    *owner = ELSEWHERE;
-                    elsewhere += mass;
-                }
+                Some((k, _)) => candidates[k].dwell += mass,
+                None => elsewhere += mass,
             }
         }
         if total <= 0.0 {
@@ -359,13 +348,11 @@ impl HeuristicEstimator {
                     self.kernel_px,
                 );
             }
-            Some(Pick::Gaze) => {
-                for ((h, &mass), &owner) in
-                    self.heat.iter_mut().zip(&self.dwell_map).zip(&self.owner)
-                {
-                    *h = if owner == ELSEWHERE { mass } else { 0.0 };
-                }
-            }
+            // All of the window's gaze, the part on segmented vessels included: with only the
+            // part elsewhere, a map drawn while the mask holds one vessel points at the other,
+            // whose mask then makes the first one "elsewhere", and target and mask flip every
+            // couple of frames after a glance.
+            Some(Pick::Gaze) => self.heat.copy_from_slice(&self.dwell_map),
         }
         let peak = self.heat.iter().fold(0.0f32, |m, &v| m.max(v));
         if peak > 0.0 {
