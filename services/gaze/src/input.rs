@@ -3,7 +3,7 @@
 //! gaze are judged and counted alike.
 
 use nix::sys::socket::{ControlMessageOwned, MsgFlags, recvmsg, setsockopt, sockopt};
-use russ_core::messages::{MAX_VESSELS, SimTruthHeader};
+use russ_core::messages::{MAX_VESSELS, OperatorTruthSlot, SimTruthHeader};
 use russ_gaze::{
     FrameGeometry, GazeIngest, GazePoint, OperatorModel, OperatorParams, OperatorTruth,
     ReplayError, ReplayReader, SimulatedGaze, TrackerSample, VisibleVessel,
@@ -32,6 +32,8 @@ pub enum InputError {
     Replay { path: String, source: ReplayError },
     #[error("{0}")]
     Operator(#[from] russ_gaze::GazeParamsError),
+    #[error(transparent)]
+    Recording(#[from] russ_recorder::playback::PlaybackError),
 }
 
 /// Gaze datagrams from a tracker bridge, read without blocking.
@@ -452,5 +454,109 @@ mod tests {
         assert!(udp.kernel_drops > 0, "nothing dropped: buffer not full?");
         // On loopback nothing is lost on the way: what was not read, the kernel dropped.
         assert_eq!(accepted + udp.kernel_drops, flood + 1);
+    }
+}
+
+/// The gaze of a russ recording (`russ replay`): the samples the gaze service published, each
+/// handed to the frame whose recorded capture closes its interval, so that every heatmap gets
+/// the points it was recorded with however fast the frames now come. The binner works on the
+/// recorded capture times ([`RecordingInput::frame_time_ns`]); the samples have been checked
+/// and mapped already and are not judged again.
+#[derive(Debug)]
+pub struct RecordingInput {
+    points: Vec<GazePoint>,
+    next: usize,
+    /// Recorded capture time by frame number.
+    captures: std::collections::HashMap<u64, i64>,
+    /// The simulated operator's truth by frame number (empty for a lab recording).
+    operator: std::collections::HashMap<u64, OperatorTruthSlot>,
+    /// Samples handed out.
+    pub played: u64,
+    /// Frames whose number is not in the recording (their own capture time is used).
+    pub unknown_frames: u64,
+}
+
+impl RecordingInput {
+    pub fn open(path: &Path) -> Result<Self, InputError> {
+        let (playback, _) = russ_recorder::playback::Playback::read(path)?;
+        let mut points: Vec<GazePoint> = playback
+            .gaze_samples
+            .iter()
+            .filter(|s| s.valid)
+            .map(|s| GazePoint {
+                host_ns: i64::try_from(s.t_ns).unwrap_or(i64::MAX),
+                pixel_xy: [s.x_px, s.y_px],
+            })
+            .collect();
+        // Recorded in publication order, which is time order; a stable sort keeps it so.
+        points.sort_by_key(|p| p.host_ns);
+        let captures = playback
+            .frames
+            .iter()
+            .map(|f| {
+                (
+                    f.info.seq,
+                    i64::try_from(f.info.capture_ns).unwrap_or(i64::MAX),
+                )
+            })
+            .collect();
+        let operator = playback
+            .operator
+            .values()
+            .map(|o| {
+                let slot = OperatorTruthSlot {
+                    intended_vessel: o.intended_vessel,
+                    glancing: u8::from(o.glancing),
+                };
+                (o.seq, slot)
+            })
+            .collect();
+        Ok(RecordingInput {
+            points,
+            next: 0,
+            captures,
+            operator,
+            played: 0,
+            unknown_frames: 0,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The recorded capture time of frame `seq`, or `live_ns` for a frame not recorded.
+    pub fn frame_time_ns(&mut self, seq: u64, live_ns: i64) -> i64 {
+        match self.captures.get(&seq) {
+            Some(&t) => t,
+            None => {
+                self.unknown_frames += 1;
+                live_ns
+            }
+        }
+    }
+
+    /// The simulated operator's truth recorded with frame `seq`.
+    pub fn operator(&self, seq: u64) -> Option<OperatorTruthSlot> {
+        self.operator.get(&seq).copied()
+    }
+
+    /// Hands out every sample up to `frame_time_ns` (recorded clock).
+    pub fn play_until(&mut self, frame_time_ns: i64, out: &mut Vec<GazePoint>) {
+        while let Some(&p) = self.points.get(self.next)
+            && p.host_ns <= frame_time_ns
+        {
+            out.push(p);
+            self.next += 1;
+            self.played += 1;
+        }
+    }
+
+    pub fn finished(&self) -> bool {
+        self.next >= self.points.len()
     }
 }

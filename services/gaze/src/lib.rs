@@ -13,5 +13,5 @@ pub mod service;
 pub mod stats;
 
 pub use heatmap::{FrameHeatmap, HeatmapBuilder};
-pub use input::{InputError, ReplayInput, SimInput, UdpInput, UdpProblem};
+pub use input::{InputError, RecordingInput, ReplayInput, SimInput, UdpInput, UdpProblem};
 pub use stats::GazeStats;

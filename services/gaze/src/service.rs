@@ -2,7 +2,9 @@
 //! go out one by one on `GazeSamples`, and one raw gaze heatmap per frame on `GazeHeatmaps`.
 //! Prints a `gaze counters: ...` line every few seconds and when it stops.
 
-use crate::{GazeStats, HeatmapBuilder, InputError, ReplayInput, SimInput, UdpInput};
+use crate::{
+    GazeStats, HeatmapBuilder, InputError, RecordingInput, ReplayInput, SimInput, UdpInput,
+};
 use russ_core::latency::LatencyRecorder;
 use russ_core::messages::{GazeSample, OperatorTruthSlot};
 use russ_core::{Stage, monotonic_ns};
@@ -51,6 +53,7 @@ enum Input {
     },
     Udp(Box<UdpInput>),
     Replay(Box<ReplayInput>),
+    Recording(Box<RecordingInput>),
 }
 
 pub struct GazeService {
@@ -72,6 +75,9 @@ pub struct GazeService {
     replay_done_reported: bool,
     seen_at_last_frame: u64,
     presence: PresenceTracker,
+    /// Live minus recorded capture time of the frame being served (source `recording`; else 0):
+    /// published samples are moved onto the live clock by it.
+    recorded_clock_shift_ns: i64,
 }
 
 fn now_i64() -> i64 {
@@ -132,6 +138,7 @@ impl Service for GazeService {
             replay_done_reported: false,
             seen_at_last_frame: 0,
             presence: PresenceTracker::new(gaze.silence_ms),
+            recorded_clock_shift_ns: 0,
         })
     }
 
@@ -151,9 +158,10 @@ impl Service for GazeService {
             let received_ns = monotonic_ns();
             let header = *frame.header();
             drop(frame);
-            self.take_samples_for(&header);
+            let frame_time_ns = self.frame_time_ns(&header);
+            self.take_samples_for(&header, frame_time_ns);
             self.forward();
-            self.publish_heatmap(&header, received_ns);
+            self.publish_heatmap(&header, frame_time_ns, received_ns);
         }
         self.stats.ingest = self.ingest.counters();
         self.stats.binning = self.builder.binning_counters();
@@ -194,6 +202,15 @@ fn open_input(
             tracing::info!("replaying {}", gaze.replay_file);
             Input::Replay(Box::new(replay))
         }
+        GazeSource::Recording => {
+            let recording = RecordingInput::open(std::path::Path::new(&gaze.recording_file))?;
+            tracing::info!(
+                "replaying the {} gaze samples of {}",
+                recording.len(),
+                gaze.recording_file
+            );
+            Input::Recording(Box::new(recording))
+        }
     })
 }
 
@@ -210,10 +227,37 @@ impl GazeService {
         }
     }
 
-    /// Takes the source's samples up to the frame's capture into `points`.
-    fn take_samples_for(&mut self, header: &russ_core::messages::UsFrameHeader) {
+    /// The time that closes the frame's gaze interval: its capture, on the recorded clock for
+    /// a recording.
+    fn frame_time_ns(&mut self, header: &russ_core::messages::UsFrameHeader) -> i64 {
         let capture_ns = i64::try_from(header.trace.capture_ns).unwrap_or(i64::MAX);
         match &mut self.input {
+            Input::Recording(recording) => {
+                let recorded = recording.frame_time_ns(header.trace.seq, capture_ns);
+                self.recorded_clock_shift_ns = capture_ns - recorded;
+                recorded
+            }
+            _ => capture_ns,
+        }
+    }
+
+    /// Takes the source's samples up to the frame's time into `points`.
+    fn take_samples_for(&mut self, header: &russ_core::messages::UsFrameHeader, capture_ns: i64) {
+        match &mut self.input {
+            Input::Recording(recording) => {
+                recording.play_until(capture_ns, &mut self.points);
+                if let Some(slot) = recording.operator(header.trace.seq) {
+                    self.operator = slot;
+                }
+                self.stats.recorded_samples = recording.played;
+                self.stats.unrecorded_frames = recording.unknown_frames;
+                if recording.finished() && !self.replay_done_reported {
+                    tracing::info!(
+                        "the recording's gaze is played; heatmaps are empty from now on"
+                    );
+                    self.replay_done_reported = true;
+                }
+            }
             Input::Udp(_) => self.poll_udp(),
             Input::Replay(replay) => {
                 let reporter = &mut self.reporter;
@@ -269,16 +313,25 @@ impl GazeService {
     }
 
     /// Renders and publishes the frame's heatmap.
-    fn publish_heatmap(&mut self, header: &russ_core::messages::UsFrameHeader, received_ns: u64) {
-        let capture_ns = i64::try_from(header.trace.capture_ns).unwrap_or(i64::MAX);
-        let seen = self.ingest.counters().samples_seen();
+    fn publish_heatmap(
+        &mut self,
+        header: &russ_core::messages::UsFrameHeader,
+        capture_ns: i64,
+        received_ns: u64,
+    ) {
+        let seen = self.ingest.counters().samples_seen() + self.stats.recorded_samples;
         let samples_in_frame = seen - self.seen_at_last_frame;
         self.seen_at_last_frame = seen;
         let mut trace = header.trace;
         trace.set_received(Stage::Gaze, received_ns);
         let counters = self.ingest.counters();
-        let usable = counters.samples_accepted + counters.samples_off_image;
-        let (gaze, change) = self.presence.update(usable, received_ns);
+        let usable =
+            counters.samples_accepted + counters.samples_off_image + self.stats.recorded_samples;
+        // Judged at the frame's time, not when this loop got to it, so that the presence
+        // depends on the gaze alone and a replay repeats it.
+        let (gaze, change) = self
+            .presence
+            .update(usable, u64::try_from(capture_ns).unwrap_or(0));
         self.stats.silences = self.presence.silences;
         match change {
             Some(PresenceChange::SilenceBegan { silent_for_ns }) => tracing::warn!(
@@ -338,7 +391,7 @@ impl GazeService {
         for point in self.points.drain(..) {
             self.builder.add_point(point);
             let sample = GazeSample {
-                t_ns: u64::try_from(point.host_ns).unwrap_or(0),
+                t_ns: u64::try_from(point.host_ns + self.recorded_clock_shift_ns).unwrap_or(0),
                 x_px: point.pixel_xy[0],
                 y_px: point.pixel_xy[1],
                 valid: 1,

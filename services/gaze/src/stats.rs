@@ -25,13 +25,17 @@ pub struct GazeStats {
     pub channel_errors: u64,
     /// Gaze silences that began (no usable sample for `gaze.silence_ms`).
     pub silences: u64,
+    /// Samples played from a recording (source `recording`).
+    pub recorded_samples: u64,
+    /// Frames not in the recording being played (their own capture time closed their gaze).
+    pub unrecorded_frames: u64,
 }
 
 impl fmt::Display for GazeStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let i = &self.ingest;
         let b = &self.binning;
-        let fields: [(&str, u64); 34] = [
+        let fields: [(&str, u64); 36] = [
             ("heatmaps", self.heatmaps),
             ("heatmaps_with_gaze", self.heatmaps_with_gaze),
             ("datagrams_accepted", i.datagrams_accepted),
@@ -64,6 +68,8 @@ impl fmt::Display for GazeStats {
             ("truth_late", self.truth_late),
             ("channel_errors", self.channel_errors),
             ("silences", self.silences),
+            ("recorded_samples", self.recorded_samples),
+            ("unrecorded_frames", self.unrecorded_frames),
             ("samples_seen", i.samples_seen()),
             ("datagrams_refused", datagrams_refused(i)),
         ];

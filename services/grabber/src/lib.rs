@@ -1,15 +1,17 @@
 //! russ-grabber: the frame source of gaze-russ.
 //!
-//! One of three sources (`[grabber] source`) feeds `channels::Frames` at its own pace:
+//! One of four sources (`[grabber] source`) feeds `channels::Frames` at its own pace:
 //! - [`sim`]: B-mode frames of the simulated phantom, rendered straight into the loaned
 //!   shared-memory sample, with the ground truth on `channels::SimTruth` (same `seq`);
 //! - [`replay`]: a folder of PNG frames;
+//! - [`recording`]: the frames of a russ recording, in lockstep with the pipeline;
 //! - [`v4l2`]: a UVC capture device (`YUYV`, `GREY` or MJPEG), converted by [`convert`].
 //!
 //! Every frame carries its trace (`seq`, capture time, `Stage::Grabber` stamps), the pixel
 //! spacing, and the probe pose from the newest fresh `RobotState` (robot base frame).
 
 pub mod convert;
+pub mod recording;
 pub mod replay;
 pub mod sim;
 pub mod v4l2;
@@ -43,6 +45,8 @@ pub enum GrabberError {
     Sim(#[from] sim::SimSourceError),
     #[error(transparent)]
     Replay(#[from] replay::ReplayError),
+    #[error(transparent)]
+    Recording(#[from] recording::RecordingSourceError),
     #[error(transparent)]
     V4l2(#[from] v4l2::V4l2Error),
     #[error("v4l2: {0}")]
@@ -143,6 +147,10 @@ impl StallWatch {
         let cause = match self.source {
             FrameSource::Sim => "the renderer was not run (an overloaded host)",
             FrameSource::Replay => "the replay has ended (grabber.replay.looping = false)",
+            FrameSource::Recording => {
+                "the recording has ended, or the pipeline does not finish the frame before \
+                 (lockstep)"
+            }
             FrameSource::V4l2 => {
                 "the capture card delivers none: check the scanner's video output, the cable \
                  and the card's input"
@@ -170,8 +178,9 @@ impl Output {
             .map(|s| s.probe_pose)
     }
 
-    /// Publishes one frame, which `fill` writes into the loaned sample; returns its trace, or
-    /// `None` (counted and reported) when `fill` or the channel failed.
+    /// Publishes one frame, which `fill` writes into the loaned sample, with the newest fresh
+    /// robot pose; returns its trace, or `None` (counted and reported) when `fill` or the
+    /// channel failed.
     fn publish<E: std::fmt::Display>(
         &mut self,
         source: FrameSource,
@@ -181,6 +190,26 @@ impl Output {
         fill: impl FnOnce(&mut [u8]) -> Result<(), E>,
     ) -> Option<Trace> {
         let pose = self.probe_pose(received_ns);
+        self.publish_with_pose(
+            source,
+            capture_ns,
+            received_ns,
+            pixel_spacing_mm,
+            pose,
+            fill,
+        )
+    }
+
+    /// As [`Self::publish`], with the pose given (a recorded frame's).
+    fn publish_with_pose<E: std::fmt::Display>(
+        &mut self,
+        source: FrameSource,
+        capture_ns: u64,
+        received_ns: u64,
+        pixel_spacing_mm: [f32; 2],
+        pose: Option<Pose>,
+        fill: impl FnOnce(&mut [u8]) -> Result<(), E>,
+    ) -> Option<Trace> {
         let mut trace = Trace::new(self.seq, capture_ns);
         trace.set_received(Stage::Grabber, received_ns);
         let mut outcome = Ok(());
@@ -267,6 +296,10 @@ enum Source {
         start_ns: u64,
         k: u64,
     },
+    Recording {
+        source: Box<recording::RecordingSource>,
+        finished_reported: bool,
+    },
     V4l2 {
         capture: Box<v4l2::V4l2Capture>,
         mjpeg: Option<convert::MjpegDecoder>,
@@ -305,6 +338,7 @@ impl Service for GrabberService {
                 source: match cfg.source {
                     GrabberSource::Sim => FrameSource::Sim,
                     GrabberSource::Replay => FrameSource::Replay,
+                    GrabberSource::Recording => FrameSource::Recording,
                     GrabberSource::V4l2 => FrameSource::V4l2,
                 },
                 after_ns: (cfg.stall_ms * 1e6) as u64,
@@ -341,6 +375,24 @@ impl Service for GrabberService {
                     spacing: cfg.replay.pixel_spacing_mm,
                     start_ns: now,
                     k: 0,
+                }
+            }
+            GrabberSource::Recording => {
+                let source = recording::RecordingSource::open(
+                    &cfg.recording,
+                    (sizes.frame_width, sizes.frame_height),
+                    &ctx.ipc,
+                    sizes.segmenter_size,
+                )?;
+                tracing::info!(
+                    "replaying the {} frames of {} in lockstep ({:?})",
+                    source.len(),
+                    cfg.recording.file.display(),
+                    cfg.recording.speed
+                );
+                Source::Recording {
+                    source: Box::new(source),
+                    finished_reported: false,
                 }
             }
             GrabberSource::V4l2 => {
@@ -421,6 +473,33 @@ impl Service for GrabberService {
                 });
                 *k += 1;
             }
+            Source::Recording {
+                source,
+                finished_reported,
+            } => match source.next(STEP_WAIT) {
+                recording::Next::Due(k) => {
+                    let (pose, seq, spacing, pixels) = source.take(k);
+                    out.seq = seq;
+                    let now = monotonic_ns();
+                    out.publish_with_pose(FrameSource::Recording, now, now, spacing, pose, |p| {
+                        p.copy_from_slice(pixels);
+                        Ok::<(), std::convert::Infallible>(())
+                    });
+                }
+                recording::Next::Wait => {}
+                recording::Next::Finished => {
+                    if !*finished_reported {
+                        tracing::info!(
+                            "the recording's {} frames went out ({} without waiting for the \
+                             one before, lockstep timeouts)",
+                            source.len(),
+                            source.lockstep_timeouts
+                        );
+                        *finished_reported = true;
+                    }
+                    std::thread::sleep(STEP_WAIT);
+                }
+            },
             Source::V4l2 {
                 capture,
                 mjpeg,

@@ -1,5 +1,6 @@
-//! The history as a [`Service`]: every gaze heatmap, with the masks that arrived before it,
-//! enters the window; each step publishes the window of the newest heatmap (the ones it
+//! The history as a [`Service`]: every gaze heatmap enters the window with the previous frame's
+//! mask, waited for up to `history.mask_wait_ms` (past that, the newest older mask there is,
+//! counted as late); each step publishes the window of the newest heatmap (the ones it
 //! supersedes are counted). Bad input is counted in the assembler and reported rate-limited.
 
 use russ_core::latency::LatencyRecorder;
@@ -37,6 +38,9 @@ pub struct HistoryService {
     reporter: Reporter,
     /// Heatmaps whose window was not published because a newer one was queued behind them.
     windows_superseded: u64,
+    mask_wait_ns: u64,
+    /// Heatmaps whose previous frame's mask did not come in time.
+    late_masks: u64,
 }
 
 impl Service for HistoryService {
@@ -79,6 +83,8 @@ impl Service for HistoryService {
             latency: LatencyRecorder::new(ctx.budget_ns()),
             reporter: Reporter::default(),
             windows_superseded: 0,
+            mask_wait_ns: config.history.mask_wait_ms * 1_000_000,
+            late_masks: 0,
         })
     }
 
@@ -97,9 +103,8 @@ impl Service for HistoryService {
                 }
             };
             let received_ns = monotonic_ns();
-            // Every mask published before this heatmap arrived counts as available for it.
-            self.take_masks();
             let mut trace = heatmap.header().trace;
+            self.await_previous_mask(trace.seq, received_ns + self.mask_wait_ns);
             let gaze = heatmap.header().gaze;
             trace.set_received(Stage::History, received_ns);
             match self.assembler.add_heatmap(trace.seq, heatmap.payload()) {
@@ -157,6 +162,27 @@ impl HistoryService {
         }
     }
 
+    /// Stores queued masks until the one of the frame before `seq` (or a later one) is there or
+    /// `deadline_ns` passes.
+    fn await_previous_mask(&mut self, seq: u64, deadline_ns: u64) {
+        let Some(previous) = seq.checked_sub(1) else {
+            return;
+        };
+        loop {
+            self.take_masks();
+            if self.assembler.has_mask_since(previous) {
+                return;
+            }
+            let now = monotonic_ns();
+            if now >= deadline_ns {
+                self.late_masks += 1;
+                return;
+            }
+            self.masks
+                .wait(std::time::Duration::from_nanos(deadline_ns - now));
+        }
+    }
+
     /// Stores every queued mask in the assembler.
     fn take_masks(&mut self) {
         loop {
@@ -183,6 +209,7 @@ impl HistoryService {
             assembler: &self.assembler,
             receive_errors,
             windows_superseded: self.windows_superseded,
+            late_masks: self.late_masks,
         }
     }
 }

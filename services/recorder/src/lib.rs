@@ -37,6 +37,8 @@
 //! recorder; for them a drain that found the channel's buffer full (`full_*`) is the sign that
 //! one may have been overwritten.
 
+pub mod playback;
+
 use crossbeam_channel::{Receiver, Sender};
 use foxglove::messages::{FrameTransform, Log, Quaternion, RawImage, Timestamp, Vector3};
 use foxglove::{Channel, Context, McapWriterHandle};

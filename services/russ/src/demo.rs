@@ -218,7 +218,7 @@ fn progress_line(state: &RobotState, seen: &Seen) -> String {
 }
 
 /// The newest recording in `dir`.
-fn newest_recording(dir: &Path) -> Option<PathBuf> {
+pub(crate) fn newest_recording(dir: &Path) -> Option<PathBuf> {
     std::fs::read_dir(dir)
         .ok()?
         .filter_map(|e| e.ok().map(|e| e.path()))

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod experiment;
 pub mod gaze_cmd;
 pub mod record;
+pub mod replay;
 pub mod report;
 pub mod robot_cmd;
 pub mod scan;

@@ -71,6 +71,9 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Feed a recording's frames and gaze back through the perception chain, record the new
+    /// outputs, and compare the masks with the recorded ones.
+    Replay(russ::replay::ReplayArgs),
     /// Record a running system's channels to an MCAP file until SIGINT (or `--seconds`).
     Record {
         #[arg(long)]
@@ -128,6 +131,12 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
             load(args.config.clone()).and_then(|(_, _, d)| russ::robot_cmd::run(&args, &d))
         }
         Cmd::Demo(args) => russ::demo::run(&args),
+        Cmd::Replay(args) => {
+            let replayed = russ::replay::run(&args)?;
+            println!("russ replay: {}", replayed.masks);
+            println!("  recording: {}", replayed.recording.display());
+            Ok(())
+        }
         Cmd::Record {
             config,
             out,

@@ -1,12 +1,13 @@
 //! The segmenter as a [`Service`].
 //!
-//! Each frame waits at most `models.attention_wait_ms` for the attention map of the same frame
-//! (the estimator works on the gaze of that frame, so its map arrives some ms after the frame);
-//! past that the newest map it has is used and the mask is marked `stale_attention`, and with
-//! none at all an all-zero map (every vessel). With a wait of 0 (the default) the estimator is
-//! off the critical path: every frame takes the newest map, usually the previous frame's. The wait never
-//! stalls the loop longer than that. Only a matching map's stage stamps are merged into the
-//! mask's trace: a stale map's stamps belong to another frame.
+//! Each mask is made with one defined attention map: that of the frame `attention_lag_frames`
+//! before its own (0: the same frame's, the estimator in series as in the paper; 1: the previous
+//! frame's, the estimator beside the critical path). The frame waits at most
+//! `models.attention_wait_ms` for that map; past that the newest map there is is used and the
+//! mask is marked `stale_attention`, and with none at all an all-zero map (every vessel). A
+//! defined map per mask is what makes a replay give the same masks (`docs/ARCHITECTURE.md`,
+//! determinism). Only the same frame's map has its stage stamps merged into the mask's trace:
+//! another frame's stamps belong to that frame.
 //!
 //! The map's gaze presence goes into the mask. While the gaze is silent the target is held on
 //! the vessel nearest the last target found, instead of the one the (uninformed) attention
@@ -45,12 +46,15 @@ struct Counters {
 pub struct SegmenterService {
     frame_size: (u32, u32),
     seg: u32,
+    attention_lag_frames: u64,
     attention_wait_ns: u64,
     frames: SliceSubscriber<channels::Frames>,
     attention: SliceSubscriber<channels::Attention>,
     masks: SlicePublisher<channels::Masks>,
     segmenter: Segmenter,
-    newest_attention: Option<Received<channels::Attention>>,
+    /// The two newest attention maps received, newest last: the wanted one may be followed by
+    /// a newer one before its frame is taken.
+    attention_maps: [Option<Received<channels::Attention>>; 2],
     latency: LatencyRecorder,
     frame_gaps: SequenceGaps,
     counters: Counters,
@@ -77,12 +81,16 @@ impl Service for SegmenterService {
             .ipc
             .publisher::<channels::Masks>(Shape::image(seg, seg))?;
         let segmenter = Segmenter::from_config(&config.models, sizes)?;
-        let wait_ms = config.models.attention_wait_ms;
-        let waiting = if wait_ms == 0 {
-            "taking the newest attention map without waiting".to_string()
+        let (lag, wait_ms) = (
+            config.models.attention_lag_frames,
+            config.models.attention_wait_ms,
+        );
+        let whose = if lag == 0 {
+            "the frame's own"
         } else {
-            format!("waiting up to {wait_ms} ms for the frame's attention map")
+            "the previous frame's"
         };
+        let waiting = format!("with {whose} attention map, waited for up to {wait_ms} ms");
         tracing::info!(
             "running {} on {frame_w}x{frame_h} frames at {seg}x{seg}, {waiting}",
             segmenter.describe(),
@@ -90,12 +98,13 @@ impl Service for SegmenterService {
         Ok(SegmenterService {
             frame_size: (frame_w, frame_h),
             seg,
+            attention_lag_frames: lag,
             attention_wait_ns: wait_ms * 1_000_000,
             frames,
             attention,
             masks,
             segmenter,
-            newest_attention: None,
+            attention_maps: [None, None],
             latency: LatencyRecorder::new(ctx.budget_ns()),
             frame_gaps: SequenceGaps::default(),
             counters: Counters::default(),
@@ -125,23 +134,21 @@ impl Service for SegmenterService {
             self.reporter.warn("bad frame", problem);
             return Ok(Step::Continue);
         }
-        if let Err(e) = self.await_attention(seq, received_ns + self.attention_wait_ns) {
+        let wanted = seq.checked_sub(self.attention_lag_frames);
+        if let Some(wanted) = wanted
+            && let Err(e) = self.await_attention(wanted, received_ns + self.attention_wait_ns)
+        {
             self.reporter.warn("attention receive", e);
         }
-        let fresh = self
-            .newest_attention
-            .as_ref()
-            .is_some_and(|a| a.header().trace.seq == seq);
+        let attention = attention_for(&self.attention_maps, wanted);
+        let fresh = attention.is_some_and(|a| Some(a.header().trace.seq) == wanted);
         let mut trace = header.trace;
-        if fresh && let Some(a) = &self.newest_attention {
+        if fresh && let Some(a) = attention.filter(|a| a.header().trace.seq == seq) {
             trace.merge(&a.header().trace);
         }
         trace.set_received(Stage::Segmenter, received_ns);
-        let map = self.newest_attention.as_ref().map(|a| a.payload());
-        let gaze = self
-            .newest_attention
-            .as_ref()
-            .map_or_else(GazePresence::default, |a| a.header().gaze);
+        let map = attention.map(|a| a.payload());
+        let gaze = attention.map_or_else(GazePresence::default, |a| a.header().gaze);
         let hold = (gaze.silent != 0).then_some(self.last_target_px).flatten();
         self.segmenter.hold_target_near(hold);
         let (segmenter, seg) = (&mut self.segmenter, self.seg);
@@ -179,17 +186,14 @@ impl Service for SegmenterService {
                 self.latency.record_stage(Stage::Segmenter, &trace);
                 if !fresh {
                     self.counters.stale_attention += 1;
-                    // Without a wait the newest map is the previous frame's by design.
-                    if self.attention_wait_ns > 0 {
-                        let c = &self.counters;
-                        self.reporter.warn(
-                            "stale attention",
-                            format_args!(
-                                "{} masks, {} with stale attention, {} frames skipped (behind)",
-                                c.masks, c.stale_attention, c.skipped_frames
-                            ),
-                        );
-                    }
+                    let c = &self.counters;
+                    self.reporter.warn(
+                        "stale attention",
+                        format_args!(
+                            "{} masks, {} with stale attention, {} frames skipped (behind)",
+                            c.masks, c.stale_attention, c.skipped_frames
+                        ),
+                    );
                 }
             }
             (Err(e), _) => {
@@ -233,9 +237,15 @@ impl SegmenterService {
         Ok(newest)
     }
 
-    /// Receives attention maps until one for frame `seq` (or later) is there or `deadline_ns`
-    /// passes. Maps with the wrong size in their header are dropped and counted.
-    fn await_attention(&mut self, seq: u64, deadline_ns: u64) -> Result<(), ReceiveError> {
+    /// Receives attention maps until one for frame `wanted` (or later) is there or
+    /// `deadline_ns` passes. Maps with the wrong size in their header are dropped and counted.
+    fn await_attention(&mut self, wanted: u64, deadline_ns: u64) -> Result<(), ReceiveError> {
+        let newest_seq = |maps: &[Option<Received<channels::Attention>>; 2]| {
+            maps[1].as_ref().map(|m| m.header().trace.seq)
+        };
+        if newest_seq(&self.attention_maps).is_some_and(|s| s >= wanted) {
+            return Ok(());
+        }
         loop {
             while let Some(map) = self.attention.receive()? {
                 let h = map.header();
@@ -246,9 +256,9 @@ impl SegmenterService {
                     );
                     continue;
                 }
-                let map_seq = h.trace.seq;
-                self.newest_attention = Some(map);
-                if map_seq >= seq {
+                let [older, newest] = &mut self.attention_maps;
+                *older = newest.replace(map);
+                if newest_seq(&self.attention_maps).is_some_and(|s| s >= wanted) {
                     return Ok(());
                 }
             }
@@ -259,6 +269,19 @@ impl SegmenterService {
             self.attention.wait(Duration::from_nanos(deadline_ns - now));
         }
     }
+}
+
+/// The map of frame `wanted` if one of the two newest is, else the newest.
+fn attention_for(
+    maps: &[Option<Received<channels::Attention>>; 2],
+    wanted: Option<u64>,
+) -> Option<&Received<channels::Attention>> {
+    let [older, newest] = maps;
+    [newest, older]
+        .into_iter()
+        .flatten()
+        .find(|m| Some(m.header().trace.seq) == wanted)
+        .or(newest.as_ref())
 }
 
 /// Checks that a frame's header matches the configured frame size.

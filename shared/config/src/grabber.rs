@@ -13,6 +13,8 @@ pub enum GrabberSource {
     Sim,
     /// Plays a folder of PNG frames.
     Replay,
+    /// Plays the frames of a russ recording, in lockstep with the pipeline (`russ replay`).
+    Recording,
     /// Captures from a UVC frame grabber (Video4Linux2).
     V4l2,
 }
@@ -21,7 +23,7 @@ pub enum GrabberSource {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GrabberSection {
-    /// `sim`, `replay` or `v4l2`.
+    /// `sim`, `replay`, `recording` or `v4l2`.
     pub source: GrabberSource,
     /// Frame rate of the `sim` source (and of `replay` unless it sets its own), Hz. Default 30.
     pub rate_hz: f64,
@@ -32,6 +34,7 @@ pub struct GrabberSection {
     /// 500 (15 frames at 30 Hz).
     pub stall_ms: f64,
     pub replay: ReplaySection,
+    pub recording: RecordingSection,
     pub v4l2: V4l2Section,
 }
 
@@ -43,6 +46,7 @@ impl Default for GrabberSection {
             pose_timeout_ms: 100.0,
             stall_ms: 500.0,
             replay: ReplaySection::default(),
+            recording: RecordingSection::default(),
             v4l2: V4l2Section::default(),
         }
     }
@@ -60,6 +64,11 @@ impl Validate for GrabberSection {
         p.range(key(at, "stall_ms"), self.stall_ms, 50.0, 60_000.0);
         self.replay
             .validate(&key(at, "replay"), self.source == GrabberSource::Replay, p);
+        self.recording.validate(
+            &key(at, "recording"),
+            self.source == GrabberSource::Recording,
+            p,
+        );
         self.v4l2.validate(&key(at, "v4l2"), p);
     }
 }
@@ -113,6 +122,63 @@ impl ReplaySection {
             p.range(key(at, "rate_hz"), rate, 0.5, 500.0);
         }
         validate_spacing(at, self.pixel_spacing_mm, p);
+    }
+}
+
+/// How fast a recording is played.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlaybackSpeed {
+    /// Each frame at its recorded time after the first (and not before the one before it is
+    /// done).
+    #[default]
+    Realtime,
+    /// Each frame as soon as the one before it is done.
+    Max,
+}
+
+/// `[grabber.recording]`: the frames of a russ recording played back through the pipeline.
+///
+/// Lockstep: a frame goes out only once the one before it has its mask and its attention map
+/// (or `lockstep_timeout_ms` passed, counted), so no frame is skipped or paired with another
+/// frame's map however slow the host: a replay makes the same masks every time
+/// (`docs/ARCHITECTURE.md`, replay).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordingSection {
+    /// MCAP file written by russ-recorder (required for `recording`).
+    pub file: PathBuf,
+    /// `realtime` or `max`. Default `realtime`.
+    pub speed: PlaybackSpeed,
+    /// Longest wait for the previous frame's mask and attention map, ms. Default 2000.
+    pub lockstep_timeout_ms: u64,
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        RecordingSection {
+            file: PathBuf::new(),
+            speed: PlaybackSpeed::Realtime,
+            lockstep_timeout_ms: 2000,
+        }
+    }
+}
+
+impl RecordingSection {
+    fn validate(&self, at: &str, selected: bool, p: &mut Problems) {
+        if selected && self.file.as_os_str().is_empty() {
+            p.push(
+                key(at, "file"),
+                "\"\"",
+                "an MCAP recording (source = \"recording\")",
+            );
+        }
+        p.range(
+            key(at, "lockstep_timeout_ms"),
+            self.lockstep_timeout_ms,
+            1,
+            600_000,
+        );
     }
 }
 

@@ -75,6 +75,8 @@ pub enum FrameSource {
     Sim = 0,
     Replay = 1,
     V4l2 = 2,
+    /// A russ recording played back (`russ replay`).
+    Recording = 3,
 }
 
 /// Header of a B-mode frame; payload: `width * height` u8 pixels, row-major, row 0 at the skin.

@@ -19,18 +19,23 @@ pub enum GazeSource {
     Udp,
     /// A recorded gaze replay file (CSV v1), played against the live frame clock.
     Replay,
+    /// The gaze samples of a russ recording, each with the frame it was recorded with
+    /// (`russ replay`).
+    Recording,
 }
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GazeSection {
-    /// `sim`, `udp` or `replay`. Default `sim`.
+    /// `sim`, `udp`, `replay` or `recording`. Default `sim`.
     pub source: GazeSource,
     /// Address the UDP socket binds (source `udp`). Default `127.0.0.1:45454`: loopback only,
     /// so only a bridge on this host can inject gaze; bind a lab-network address on purpose.
     pub udp_bind: String,
     /// Replay file (source `replay`), relative to the working directory. Default empty.
     pub replay_file: String,
+    /// MCAP file of russ-recorder (source `recording`). Default empty.
+    pub recording_file: String,
     /// Longest frame interval whose gaze goes into one heatmap, ms: after a pause in the frames
     /// (grabber restart) a heatmap holds only this much of the gaze before its frame.
     /// Default 100 (three frames at 30 fps).
@@ -53,6 +58,7 @@ impl Default for GazeSection {
             source: GazeSource::Sim,
             udp_bind: "127.0.0.1:45454".into(),
             replay_file: String::new(),
+            recording_file: String::new(),
             max_interval_ms: 100.0,
             reference_kernel_px: russ_vision::heatmap::PAPER_KERNEL_PX,
             silence_ms: 1000.0,
@@ -76,6 +82,13 @@ impl Validate for GazeSection {
                 key(at, "replay_file"),
                 "\"\"",
                 "a gaze replay file when source = \"replay\"",
+            );
+        }
+        if self.source == GazeSource::Recording && self.recording_file.is_empty() {
+            p.push(
+                key(at, "recording_file"),
+                "\"\"",
+                "an MCAP recording when source = \"recording\"",
             );
         }
         p.range(

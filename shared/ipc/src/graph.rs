@@ -109,7 +109,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/attention",
         carries: "attention map",
         publishers: &["estimator"],
-        subscribers: &[opt("segmenter"), opt("recorder")],
+        subscribers: &[opt("segmenter"), opt("recorder"), opt("grabber")],
         many_publishers: false,
     },
     ChannelSpec {
@@ -121,6 +121,8 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("history"),
             opt("russ experiment"),
             opt("recorder"),
+            opt("grabber"),
+            opt("russ replay"),
         ],
         many_publishers: false,
     },

@@ -23,10 +23,16 @@ pub struct ModelsSection {
     /// Manifest name of the segmenter model. Unset (default): the manifest's first model of the
     /// mode's role (segmenter, or unet_baseline for `baseline`) and `runtime.variant`.
     pub segmenter_model: Option<String>,
-    /// Longest time the segmenter waits, after a frame arrived, for the attention map of the
-    /// same frame before it uses the newest one it has (counted as stale), ms. Default 10: the
-    /// estimator usually finishes within a few ms of the frame, and the wait is part of the
-    /// frame-to-command budget.
+    /// Which frame's attention map a mask is made with, in frames before the mask's own: 0, the
+    /// same frame's (the estimator in series with the segmenter, as in the paper), or 1, the
+    /// previous frame's (the estimator beside the critical path: its map is normally there when
+    /// the frame arrives). Default 0. Either way each mask has one defined map, so a replay
+    /// makes the same masks (`docs/ARCHITECTURE.md`, determinism).
+    pub attention_lag_frames: u64,
+    /// Longest time the segmenter waits, after a frame arrived, for the attention map that
+    /// `attention_lag_frames` names before it uses the newest one it has (counted as stale),
+    /// ms. Default 10: the estimator usually finishes within a few ms of its frame, and the
+    /// wait is part of the frame-to-command budget.
     pub attention_wait_ms: u64,
     /// How the segmenter picks the target vessel among the predicted components. Default
     /// `attention`.
@@ -137,6 +143,8 @@ impl Validate for HeuristicParams {
 
 /// Longest accepted `attention_wait_ms`: beyond a frame period the wait only adds latency.
 const MAX_ATTENTION_WAIT_MS: u64 = 100;
+/// Largest accepted `attention_lag_frames`: an older map no longer shows the current gaze.
+const MAX_ATTENTION_LAG_FRAMES: u64 = 1;
 /// Largest per-process thread count accepted: more than any machine this runs on has cores.
 const MAX_PROCESS_THREADS: usize = 256;
 
@@ -227,6 +235,12 @@ impl Validate for ModelsSection {
             }
         }
         p.range(
+            key(at, "attention_lag_frames"),
+            self.attention_lag_frames,
+            0,
+            MAX_ATTENTION_LAG_FRAMES,
+        );
+        p.range(
             key(at, "attention_wait_ms"),
             self.attention_wait_ms,
             0,
@@ -245,6 +259,7 @@ impl Default for ModelsSection {
             heuristic: HeuristicParams::default(),
             segmenter: SegmenterMode::default(),
             segmenter_model: None,
+            attention_lag_frames: 0,
             attention_wait_ms: 10,
             target: TargetRule::default(),
             estimator_threads: None,
@@ -260,12 +275,18 @@ pub struct HistorySection {
     /// an older one (the segmenter stopped) is a missing mask, an all-zero frame. Default 3
     /// (normally the mask of the previous frame is there; two more frames of slack).
     pub max_mask_lag_frames: u64,
+    /// Longest time a heatmap waits for the previous frame's mask before its window takes the
+    /// newest older one there is (counted as `late_masks`), ms. Default 10: that mask is
+    /// normally out before the next frame's heatmap, and with it every window has one defined
+    /// content, so a replay makes the same windows (`docs/ARCHITECTURE.md`, determinism).
+    pub mask_wait_ms: u64,
 }
 
 impl Default for HistorySection {
     fn default() -> Self {
         HistorySection {
             max_mask_lag_frames: 3,
+            mask_wait_ms: 10,
         }
     }
 }
@@ -278,8 +299,17 @@ impl Validate for HistorySection {
             1,
             256,
         );
+        p.range(
+            key(at, "mask_wait_ms"),
+            self.mask_wait_ms,
+            0,
+            MAX_MASK_WAIT_MS,
+        );
     }
 }
+
+/// Longest accepted `mask_wait_ms`: beyond a frame period the wait only delays the window.
+const MAX_MASK_WAIT_MS: u64 = 100;
 
 /// The sections the estimator and the segmenter services read: `[models]`.
 #[derive(Debug, Clone, Default, Deserialize)]

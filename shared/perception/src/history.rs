@@ -200,6 +200,15 @@ impl WindowAssembler {
         })
     }
 
+    /// Whether the mask of frame `seq`, or of a later one, has been stored: the window of heatmap
+    /// `seq + 1` then has its defined mask (a mask never arrives for a frame the segmenter
+    /// skipped, but a later one tells that it will not).
+    pub fn has_mask_since(&self, seq: u64) -> bool {
+        self.recent_masks
+            .iter()
+            .any(|slot| slot.seq.is_some_and(|s| s >= seq))
+    }
+
     /// The slot of the newest mask older than frame `seq` and at most the lag limit older.
     fn usable_mask(&self, seq: u64) -> Option<usize> {
         let oldest = seq.saturating_sub(self.sizes.max_mask_lag_frames);
@@ -244,6 +253,8 @@ pub struct Stats<'a> {
     pub receive_errors: u64,
     /// Heatmaps whose window the service did not publish because a newer one was queued.
     pub windows_superseded: u64,
+    /// Heatmaps whose previous frame's mask did not come within `history.mask_wait_ms`.
+    pub late_masks: u64,
 }
 
 impl fmt::Display for Stats<'_> {
@@ -252,13 +263,14 @@ impl fmt::Display for Stats<'_> {
         let r = self.assembler.ring_counters();
         write!(
             f,
-            "history counters: windows={} windows_superseded={} masks={} missing_masks={} masks_bad_length={} \
-             duplicates={} out_of_order={} heatmaps_bad_length={} gap_frames={} resets={} \
+            "history counters: windows={} windows_superseded={} masks={} missing_masks={} late_masks={} \
+             masks_bad_length={} duplicates={} out_of_order={} heatmaps_bad_length={} gap_frames={} resets={} \
              sequence_restarts={} receive_errors={}",
             c.windows,
             self.windows_superseded,
             c.masks,
             c.missing_masks,
+            self.late_masks,
             c.masks_bad_length,
             r.duplicates,
             r.out_of_order,

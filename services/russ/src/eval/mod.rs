@@ -115,7 +115,7 @@ pub struct SegArgs {
     #[arg(long, default_value_t = 1)]
     pub frame_stride: usize,
     /// Segment each frame with the estimated attention of this many frames earlier: 1 is the
-    /// live segmenter taking the newest map without waiting (`models.attention_wait_ms = 0`).
+    /// live segmenter with `models.attention_lag_frames = 1` (the default config's).
     #[arg(long, default_value_t = 0)]
     pub attention_lag_frames: usize,
     /// Base seed of the pseudo heatmaps (each sample's seed is derived from it and the sample).

@@ -268,8 +268,8 @@ pub fn gaze_heatmap(
 /// segmenter used.
 ///
 /// With an attention lag of `k` frames the segmenter segments frame `t` with the attention of
-/// frame `t - k` (all zeros before that), as the live segmenter does when it takes the newest
-/// attention map without waiting for its own frame's (`models.attention_wait_ms = 0`).
+/// frame `t - k` (all zeros before that), as the live segmenter does with
+/// `models.attention_lag_frames = k`.
 pub struct Replay {
     /// An empty assembler, copied at the start of every recording.
     empty: WindowAssembler,

@@ -3,9 +3,10 @@
 
 use foxglove::Decode;
 use foxglove::messages::Log;
+use russ_recorder::playback::{PlaybackError, decode, read_messages};
 use russ_recorder::{
-    CONFIG_METADATA, FrameRecord, LatencyRecord, LinkHealthRecord, MaskRecord, OperatorRecord,
-    RobotStateRecord, SimTruthRecord,
+    FrameRecord, LatencyRecord, LinkHealthRecord, MaskRecord, OperatorRecord, RobotStateRecord,
+    SimTruthRecord,
 };
 use russ_system::SystemConfig;
 use std::collections::BTreeMap;
@@ -14,25 +15,8 @@ use std::path::{Path, PathBuf};
 /// Why a recording could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
-    #[error("cannot read {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path} is not a readable MCAP file: {source}")]
-    Mcap {
-        path: PathBuf,
-        source: mcap::McapError,
-    },
-    #[error("{path}: message {index} on {topic} does not decode: {reason}")]
-    Message {
-        path: PathBuf,
-        topic: String,
-        index: u64,
-        reason: String,
-    },
-    #[error("{path} has no {CONFIG_METADATA} metadata: not written by russ-recorder")]
-    NoConfig { path: PathBuf },
+    #[error(transparent)]
+    Read(#[from] PlaybackError),
     #[error("{path}: the recorded config does not load: {source}")]
     Config {
         path: PathBuf,
@@ -69,31 +53,10 @@ pub struct Recording {
 
 impl Recording {
     pub fn read(path: &Path) -> Result<Recording, ReadError> {
-        let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let mcap_error = |source| ReadError::Mcap {
-            path: path.to_path_buf(),
-            source,
-        };
-        let config_toml =
-            read_config(&bytes)
-                .map_err(mcap_error)?
-                .ok_or_else(|| ReadError::NoConfig {
-                    path: path.to_path_buf(),
-                })?;
-        let config =
-            SystemConfig::parse(&config_toml, &path.join(CONFIG_METADATA)).map_err(|source| {
-                ReadError::Config {
-                    path: path.to_path_buf(),
-                    source,
-                }
-            })?;
         let mut recording = Recording {
             path: path.to_path_buf(),
-            config,
-            config_toml,
+            config: SystemConfig::default(),
+            config_toml: String::new(),
             topics: BTreeMap::new(),
             frames: BTreeMap::new(),
             masks: Vec::new(),
@@ -104,70 +67,50 @@ impl Recording {
             link_health: Vec::new(),
             events: Vec::new(),
         };
-        for message in mcap::MessageStream::new(&bytes).map_err(mcap_error)? {
-            let message = message.map_err(mcap_error)?;
-            let topic = message.channel.topic.as_str();
+        recording.config_toml = read_messages(path, |m| {
             let stats = recording
                 .topics
-                .entry(topic.to_string())
+                .entry(m.topic.to_string())
                 .or_insert(TopicStats {
                     monotonic: true,
                     ..TopicStats::default()
                 });
-            stats.monotonic &= message.log_time >= stats.last_log_time;
-            stats.last_log_time = message.log_time;
+            stats.monotonic &= m.log_time >= stats.last_log_time;
+            stats.last_log_time = m.log_time;
             stats.messages += 1;
-            let index = stats.messages - 1;
-            let bad = |reason: String| ReadError::Message {
-                path: path.to_path_buf(),
-                topic: topic.to_string(),
-                index,
-                reason,
-            };
-            let data = &message.data[..];
-            let json = |reason: serde_json::Error| bad(reason.to_string());
-            match topic {
+            let data = m.data;
+            match m.topic {
                 "/frame/info" => {
-                    let f: FrameRecord = decode(data).map_err(json)?;
+                    let f: FrameRecord = decode(data)?;
                     recording.frames.insert(f.seq, f);
                 }
                 "/sim/truth" => {
-                    let t: SimTruthRecord = decode(data).map_err(json)?;
+                    let t: SimTruthRecord = decode(data)?;
                     recording.truth.insert(t.seq, t);
                 }
                 "/sim/operator" => {
-                    let o: OperatorRecord = decode(data).map_err(json)?;
+                    let o: OperatorRecord = decode(data)?;
                     recording.operator.insert(o.seq, o);
                 }
-                "/mask/result" => recording.masks.push(decode(data).map_err(json)?),
-                "/robot/state" => recording.states.push(decode(data).map_err(json)?),
-                "/latency" => recording.latency.push(decode(data).map_err(json)?),
-                "/link/health" => recording.link_health.push(decode(data).map_err(json)?),
+                "/mask/result" => recording.masks.push(decode(data)?),
+                "/robot/state" => recording.states.push(decode(data)?),
+                "/latency" => recording.latency.push(decode(data)?),
+                "/link/health" => recording.link_health.push(decode(data)?),
                 "/events" => recording
                     .events
-                    .push(Log::decode(data).map_err(|e| bad(e.to_string()))?),
+                    .push(Log::decode(data).map_err(|e| e.to_string())?),
                 _ => {}
             }
-        }
+            Ok(())
+        })?;
+        recording.config = SystemConfig::parse(
+            &recording.config_toml,
+            &path.join(russ_recorder::CONFIG_METADATA),
+        )
+        .map_err(|source| ReadError::Config {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Ok(recording)
     }
-}
-
-/// One of the recorder's own records (JSON).
-fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, serde_json::Error> {
-    serde_json::from_slice(data)
-}
-
-/// The config text of the recording's [`CONFIG_METADATA`] record, if it has one.
-fn read_config(bytes: &[u8]) -> Result<Option<String>, mcap::McapError> {
-    let Some(summary) = mcap::Summary::read(bytes)? else {
-        return Ok(None);
-    };
-    for index in &summary.metadata_indexes {
-        if index.name == CONFIG_METADATA {
-            let mut metadata = mcap::read::metadata(bytes, index)?;
-            return Ok(metadata.metadata.remove("toml"));
-        }
-    }
-    Ok(None)
 }

@@ -1,0 +1,96 @@
+//! `russ replay` end to end: a short demo's recording played back twice through the real
+//! grabber, gaze, history, estimator and segmenter processes, once as fast as the pipeline
+//! goes and once at the recorded pace, and the two replays' masks compared bit for bit. Their
+//! frames and masks are read back from the replays' own recordings with the `mcap` crate.
+
+use russ_recorder::playback::Playback;
+use russ_tests::{bin, sim_config, unique_domain};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn run(args: &[&str], paths: &[&Path]) -> String {
+    let mut command = Command::new(bin("russ"));
+    command.args(args).args(paths).env_remove("RUSS_DOMAIN");
+    let out = command.output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "russ {args:?} {paths:?}: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn named_recording(stdout: &str) -> PathBuf {
+    stdout
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("recording: "))
+        .map(PathBuf::from)
+        .unwrap_or_else(|| panic!("no recording named: {stdout}"))
+}
+
+fn masks_by_frame(recording: &Path) -> BTreeMap<u64, Vec<u8>> {
+    Playback::read(recording)
+        .unwrap()
+        .0
+        .masks
+        .into_iter()
+        .map(|m| (m.result.seq, m.pixels))
+        .collect()
+}
+
+#[test]
+fn two_replays_of_a_recording_make_the_same_masks_bit_for_bit_at_any_speed() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = sim_config(dir.path(), &unique_domain("replay"), &[]);
+    // A 5 mm sweep, with vision counted fresh up to 300 ms (a debug build on two shared cores).
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str("\n[robot.control]\nscan_length_m = 0.005\nvision_max_age_ms = 300.0\n");
+    std::fs::write(&config, text).unwrap();
+    let demo = dir.path().join("demo");
+    let stdout = run(
+        &["demo", "--max-seconds", "150", "--config"],
+        &[&config, Path::new("--out"), &demo],
+    );
+    let original = named_recording(&stdout);
+    let frames: Vec<u64> = Playback::read(&original)
+        .unwrap()
+        .0
+        .frames
+        .iter()
+        .map(|f| f.info.seq)
+        .collect();
+    assert!(frames.len() > 30, "{} frames recorded", frames.len());
+
+    let (fast, paced) = (dir.path().join("fast"), dir.path().join("paced"));
+    let fast_out = run(&["replay", "--speed", "max", "--out"], &[&fast, &original]);
+    let paced_out = run(&["replay", "--speed", "1", "--out"], &[&paced, &original]);
+    // Each replay compares itself with the live run; that run may have been behind.
+    for out in [&fast_out, &paced_out] {
+        assert!(out.contains("masks identical to the recording's"), "{out}");
+    }
+    let (a, b) = (
+        masks_by_frame(&named_recording(&fast_out)),
+        masks_by_frame(&named_recording(&paced_out)),
+    );
+    // Every recorded frame made a mask in each replay (none skipped), under its own number.
+    assert_eq!(a.keys().copied().collect::<Vec<_>>(), frames);
+    assert_eq!(b.keys().copied().collect::<Vec<_>>(), frames);
+    let differing: Vec<u64> = a
+        .iter()
+        .filter(|(seq, mask)| b[seq] != **mask)
+        .map(|(seq, _)| *seq)
+        .collect();
+    assert!(
+        differing.is_empty(),
+        "{} of {} masks differ between the replays, the first at frame {:?}",
+        differing.len(),
+        a.len(),
+        differing.first()
+    );
+    assert!(
+        a.values().any(|m| m.iter().any(|&v| v != 0)),
+        "no mask found a vessel"
+    );
+}
