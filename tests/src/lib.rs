@@ -414,3 +414,40 @@ pub fn recorded_topics(path: &std::path::Path) -> std::collections::BTreeMap<Str
         .map(|(topic, (n, monotonic, _))| (topic, (n, monotonic)))
         .collect()
 }
+
+/// [`sim_config`] with a sweep of `scan_length_m` and vision counted fresh up to 300 ms: for
+/// tests of what `russ demo` does, not of real time (a debug build of the whole system on two
+/// shared cores is slow).
+pub fn short_scan_config(dir: &std::path::Path, domain: &str, scan_length_m: f64) -> PathBuf {
+    let config = sim_config(dir, domain, &[]);
+    let mut text = std::fs::read_to_string(&config).expect("the test config");
+    text.push_str(&format!(
+        "\n[robot.control]\nscan_length_m = {scan_length_m:?}\nvision_max_age_ms = 300.0\n"
+    ));
+    std::fs::write(&config, text).expect("the test config");
+    config
+}
+
+/// Runs `russ demo --config CONFIG --out OUT --max-seconds 150` and `args`, and returns its
+/// standard output once it has succeeded (else panics with its output and system log).
+pub fn run_demo(config: &std::path::Path, out: &std::path::Path, args: &[&str]) -> String {
+    let run = std::process::Command::new(bin("russ"))
+        .arg("demo")
+        .args(args)
+        .arg("--config")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .args(["--max-seconds", "150"])
+        .env_remove("RUSS_DOMAIN")
+        .output()
+        .expect("russ demo runs");
+    let stdout = String::from_utf8_lossy(&run.stdout).to_string();
+    let log = std::fs::read_to_string(out.join("system.log")).unwrap_or_default();
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}\nsystem log:\n{log}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    stdout
+}

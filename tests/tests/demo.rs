@@ -4,9 +4,8 @@
 //! read back here: the MCAP with the `mcap` crate, `summary.json` as plain JSON by the keys the
 //! report promises, and every plot the report names.
 
-use russ_tests::{RECORDED_TOPICS, bin, recorded_topics, sim_config, unique_domain};
+use russ_tests::{RECORDED_TOPICS, recorded_topics, run_demo, short_scan_config, unique_domain};
 use std::path::Path;
-use std::process::Command;
 
 /// The keys of `summary.json` (dotted paths) that must hold a number, and those that must
 /// hold a boolean.
@@ -52,29 +51,9 @@ fn at<'a>(json: &'a serde_json::Value, dotted: &str) -> &'a serde_json::Value {
 fn russ_demo_scans_to_the_end_records_every_topic_and_writes_the_scan_report() {
     let dir = tempfile::tempdir().unwrap();
     let domain = unique_domain("demo");
-    let config = sim_config(dir.path(), &domain, &[]);
-    // A 10 mm sweep, and vision counted fresh up to 300 ms: this checks what the demo does,
-    // not real time, and a debug build of the whole system on two shared cores is slow.
-    let mut text = std::fs::read_to_string(&config).unwrap();
-    text.push_str("\n[robot.control]\nscan_length_m = 0.01\nvision_max_age_ms = 300.0\n");
-    std::fs::write(&config, text).unwrap();
+    let config = short_scan_config(dir.path(), &domain, 0.01);
     let out = dir.path().join("demo");
-    let run = Command::new(bin("russ"))
-        .args(["demo", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(&out)
-        .args(["--max-seconds", "150"])
-        .env_remove("RUSS_DOMAIN")
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    let log = std::fs::read_to_string(out.join("system.log")).unwrap_or_default();
-    assert!(
-        run.status.success(),
-        "{stdout}\n{}\nsystem log:\n{log}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    let stdout = run_demo(&config, &out, &[]);
     assert!(stdout.contains("russ demo: scan completed"), "{stdout}");
     let recording = stdout
         .lines()
@@ -152,4 +131,49 @@ fn russ_demo_scans_to_the_end_records_every_topic_and_writes_the_scan_report() {
     // Everything stopped: the supervisor removed the domain's files.
     let left = russ_ipc::Domain::new(&domain).unwrap().leftover_files();
     assert!(left.is_empty(), "iceoryx2 files left behind: {left:?}");
+}
+
+#[test]
+fn russ_demo_compare_no_correction_scans_both_ways_and_puts_table_ii_in_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = short_scan_config(dir.path(), &unique_domain("table2"), 0.005);
+    let out = dir.path().join("demo");
+    let stdout = run_demo(&config, &out, &["--compare-no-correction", "--seed", "7"]);
+    // One scan each way, each with its own report, the correction off in the first.
+    for (folder, correction) in [("sweep-1-without", "off"), ("sweep-1-with", "on")] {
+        assert!(out.join(folder).join("report.html").is_file(), "{folder}");
+        let config = std::fs::read_to_string(out.join(folder).join("config.toml")).unwrap();
+        assert_eq!(
+            config.contains("k_theta_per_s = 0.0"),
+            correction == "off",
+            "{folder}: {config}"
+        );
+        assert!(
+            stdout.contains(&format!("orientation correction {correction}")),
+            "{stdout}"
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let sweeps = at(&summary, "table_ii.sweeps").as_array().unwrap();
+    assert_eq!(sweeps.len(), 1, "{summary:#}");
+    assert_eq!(sweeps[0]["seed"], 7);
+    for key in ["without_correction_mm", "with_correction_mm"] {
+        let mean = sweeps[0][key]["mean"].as_f64().unwrap();
+        assert!(mean > 0.0, "{key}: {summary:#}");
+    }
+    // Each column is the |d_c| of that scan's own report.
+    let own: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("sweep-1-without/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        sweeps[0]["without_correction_mm"],
+        own["confidence"]["dc_mm"]
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("<h2 id=\"table-ii\">"),
+        "no Table II in the report"
+    );
+    assert!(stdout.contains("Table II"), "{stdout}");
 }

@@ -4,7 +4,7 @@
 //! frames and masks are read back from the replays' own recordings with the `mcap` crate.
 
 use russ_recorder::playback::Playback;
-use russ_tests::{bin, sim_config, unique_domain};
+use russ_tests::{bin, run_demo, short_scan_config, unique_domain};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -43,16 +43,8 @@ fn masks_by_frame(recording: &Path) -> BTreeMap<u64, Vec<u8>> {
 #[test]
 fn two_replays_of_a_recording_make_the_same_masks_bit_for_bit_at_any_speed() {
     let dir = tempfile::tempdir().unwrap();
-    let config = sim_config(dir.path(), &unique_domain("replay"), &[]);
-    // A 5 mm sweep, with vision counted fresh up to 300 ms (a debug build on two shared cores).
-    let mut text = std::fs::read_to_string(&config).unwrap();
-    text.push_str("\n[robot.control]\nscan_length_m = 0.005\nvision_max_age_ms = 300.0\n");
-    std::fs::write(&config, text).unwrap();
-    let demo = dir.path().join("demo");
-    let stdout = run(
-        &["demo", "--max-seconds", "150", "--config"],
-        &[&config, Path::new("--out"), &demo],
-    );
+    let config = short_scan_config(dir.path(), &unique_domain("replay"), 0.005);
+    let stdout = run_demo(&config, &dir.path().join("demo"), &[]);
     let original = named_recording(&stdout);
     let frames: Vec<u64> = Playback::read(&original)
         .unwrap()

@@ -55,6 +55,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -63,6 +64,11 @@ use std::sync::Arc;
 pub enum RecorderError {
     #[error(transparent)]
     Channel(#[from] ChannelOpenError),
+    #[error("cannot serve the recording live on {addr} (recorder.live): {source}")]
+    Live {
+        addr: SocketAddr,
+        source: foxglove::FoxgloveError,
+    },
     #[error("cannot create the recording {path}: {source}")]
     Create {
         path: PathBuf,
@@ -434,6 +440,8 @@ pub struct Recorder {
     path: PathBuf,
     /// Kept for the channels' lifetime: they log into this context's sinks.
     _context: Arc<Context>,
+    /// The live server, while the recorder runs (dropping the handle would not stop it).
+    _live: Option<foxglove::WebSocketServerHandle>,
     writer: McapWriterHandle<BufWriter<File>>,
     queue: Sender<Entry>,
     writer_thread: std::thread::JoinHandle<()>,
@@ -455,12 +463,15 @@ fn realtime_ns() -> i128 {
 
 impl Recorder {
     /// Creates the MCAP file at `path`, with `config_toml` (the system config the recorded
-    /// services run with) as its [`CONFIG_METADATA`], and subscribes to every channel on `ipc`.
+    /// services run with) as its [`CONFIG_METADATA`], and subscribes to every channel on `ipc`;
+    /// with `live`, also serves every topic on that address over the Foxglove WebSocket
+    /// protocol.
     pub fn open(
         ipc: &Ipc,
         sizes: RecordedSizes,
         config_toml: &str,
         path: &Path,
+        live: Option<SocketAddr>,
     ) -> Result<Self, RecorderError> {
         let inputs = Inputs {
             frames: ipc.subscriber::<channels::Frames>(sizes.frame)?,
@@ -494,6 +505,23 @@ impl Recorder {
                 path: path.to_path_buf(),
                 source,
             })?;
+        // Before the channels, so that a client that connects sees every one advertised.
+        let live = live
+            .map(|addr| {
+                let server = foxglove::WebSocketServer::new()
+                    .name("gaze-russ")
+                    .bind(addr.ip().to_string(), addr.port())
+                    .context(&context)
+                    .start_blocking()
+                    .map_err(|source| RecorderError::Live { addr, source })?;
+                tracing::info!(
+                    "serving the recorded topics live on ws://{}:{} (Foxglove: open connection)",
+                    addr.ip(),
+                    server.port()
+                );
+                Ok::<_, RecorderError>(server)
+            })
+            .transpose()?;
         let channel = |topic: &str| context.channel_builder(topic);
         let topics = Topics {
             frame: channel("/frame").build(),
@@ -519,6 +547,7 @@ impl Recorder {
         let mut recorder = Recorder {
             path: path.to_path_buf(),
             _context: context,
+            _live: live,
             writer,
             queue,
             writer_thread,

@@ -66,7 +66,8 @@ impl Service for RecorderService {
                 path: ctx.config_path.clone(),
                 source,
             })?;
-        let recorder = Recorder::open(&ctx.ipc, sizes, &config_toml, &path)?;
+        let live = config.recorder.live_address();
+        let recorder = Recorder::open(&ctx.ipc, sizes, &config_toml, &path, live)?;
         tracing::info!("recording to {}", path.display());
         Ok(RecorderService {
             recorder: Some(recorder),

@@ -3,8 +3,14 @@
 //! commandable, shows its progress on the terminal (phase, distance, force, session, the
 //! end-to-end latency), stops everything when the scan is done, writes the scan report of the
 //! recording (`OUT/report.html`, `OUT/summary.json`, [`crate::report`]) and prints its summary.
+//!
+//! `--compare-no-correction` makes the paper's Table II: each of `--sweeps` scans (operator
+//! seeds `seed`, `seed + 1`, ...) runs once with the orientation correction and once without,
+//! each in its own folder with its own report, and the report in `OUT` (of the first scan with
+//! the correction) gets the table of `|d_c|` of every scan.
 
 use crate::experiment::{System, set_toml_key};
+use crate::report::{TableII, TableIIRow};
 use indicatif::{ProgressBar, ProgressStyle};
 use russ_core::latency::name_str;
 use russ_core::messages::{RobotState, ScanRequest};
@@ -32,12 +38,26 @@ pub struct DemoArgs {
     pub out: Option<PathBuf>,
     /// Scan without the orientation correction (`robot.control.k_theta_per_s = 0`): the
     /// baseline of the paper's Table II.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "compare_no_correction")]
     pub no_correction: bool,
+    /// Scan with and without the orientation correction and add the paper's Table II (`|d_c|`
+    /// of each scan) to the report.
+    #[arg(long)]
+    pub compare_no_correction: bool,
+    /// Scans of each kind with `--compare-no-correction` (the paper made 3).
+    #[arg(long, default_value_t = 1, requires = "compare_no_correction")]
+    pub sweeps: u64,
+    /// Serve every recorded channel live over the Foxglove WebSocket protocol (default address
+    /// 127.0.0.1:8765; Foxglove: open connection).
+    #[arg(long, num_args = 0..=1, default_missing_value = LIVE_ADDRESS)]
+    pub live: Option<std::net::SocketAddr>,
     /// Give up on a scan that has not finished after this long, s.
     #[arg(long, default_value_t = 240.0)]
     pub max_seconds: f64,
 }
+
+/// Where `--live` serves without an address: Foxglove's default WebSocket port, on loopback.
+pub const LIVE_ADDRESS: &str = "127.0.0.1:8765";
 
 /// What the demo saw, for the summary.
 #[derive(Debug, Default)]
@@ -58,14 +78,13 @@ fn toml_string(s: &str) -> String {
 fn demo_config(
     args: &DemoArgs,
     base: &SystemConfig,
+    scan: &ScanKind,
     out: &Path,
 ) -> Result<PathBuf, crate::CliError> {
     let mut text = std::fs::read_to_string(&args.config)
         .map_err(|e| format!("{}: {e}", args.config.display()))?;
-    if let Some(seed) = args.seed {
-        text = set_toml_key(&text, "gaze.operator", "seed", &seed.to_string());
-    }
-    if args.no_correction {
+    text = set_toml_key(&text, "gaze.operator", "seed", &scan.seed.to_string());
+    if !scan.correction {
         text = set_toml_key(&text, "robot.control", "k_theta_per_s", "0.0");
     }
     if let Some(estimator) = &args.estimator {
@@ -79,6 +98,9 @@ fn demo_config(
         "dir",
         &toml_string(&out_dir.display().to_string()),
     );
+    if let Some(live) = args.live {
+        text = set_toml_key(&text, "recorder", "live", &toml_string(&live.to_string()));
+    }
     if let Ok(manifest) = std::fs::canonicalize(&base.models.runtime.manifest) {
         let manifest = toml_string(&manifest.display().to_string());
         text = set_toml_key(&text, "models.runtime", "manifest", &manifest);
@@ -89,6 +111,13 @@ fn demo_config(
     SystemConfig::parse(&text, &path)?;
     std::fs::write(&path, &text).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(path)
+}
+
+/// One scan of the demo: the operator's seed and whether the orientation law runs.
+#[derive(Debug, Clone, Copy)]
+struct ScanKind {
+    seed: u64,
+    correction: bool,
 }
 
 pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
@@ -103,18 +132,89 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
         .out
         .clone()
         .unwrap_or_else(|| run_dir.join(format!("demo-{unix_s}")));
-    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let config = demo_config(args, &base, &out)?;
+    let seed = args.seed.unwrap_or(base.gaze.operator.seed);
+    if !args.compare_no_correction {
+        let kind = ScanKind {
+            seed,
+            correction: !args.no_correction,
+        };
+        let (recording, outcome) = scan(args, &base, &domain, kind, &out)?;
+        let report = crate::report::make(&recording, &out, None)?;
+        print_report(&recording, &report);
+        return outcome;
+    }
+    let mut table = TableII::default();
+    let mut first_corrected = None;
+    let mut failed = None;
+    for sweep in 0..args.sweeps {
+        let mut row = TableIIRow {
+            seed: seed + sweep,
+            ..TableIIRow::default()
+        };
+        for correction in [false, true] {
+            let kind = ScanKind {
+                seed: seed + sweep,
+                correction,
+            };
+            let dir = out.join(format!(
+                "sweep-{}-{}",
+                sweep + 1,
+                if correction { "with" } else { "without" }
+            ));
+            let (recording, outcome) = scan(args, &base, &domain, kind, &dir)?;
+            let report = crate::report::make(&recording, &dir, None)?;
+            print_report(&recording, &report);
+            let dc = report.summary.confidence.dc_mm;
+            if correction {
+                row.with_correction_mm = dc;
+                first_corrected.get_or_insert(recording);
+            } else {
+                row.without_correction_mm = dc;
+            }
+            if let Err(e) = outcome {
+                failed.get_or_insert(e);
+            }
+        }
+        table.sweeps.push(row);
+    }
+    let recording = first_corrected.expect("at least one sweep ran");
+    let report = crate::report::make(&recording, &out, Some(&table))?;
+    println!("{}", table.text());
+    println!("  report with the table: {}", report.html.display());
+    failed.map_or(Ok(()), Err)
+}
+
+fn print_report(recording: &Path, report: &crate::report::Report) {
+    println!("{}", crate::report::summary_lines(&report.summary));
+    println!("  recording: {}", recording.display());
+    println!("  report:    {}", report.html.display());
+    println!("  summary:   {}", report.summary_json.display());
+}
+
+/// Runs one scan with its report's recording in `out`: the recording's path, and whether the
+/// scan finished (a scan that did not finish still leaves its recording).
+fn scan(
+    args: &DemoArgs,
+    base: &SystemConfig,
+    domain: &Domain,
+    kind: ScanKind,
+    out: &Path,
+) -> Result<(PathBuf, Result<(), crate::CliError>), crate::CliError> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let config = demo_config(args, base, &kind, out)?;
     let russ = std::env::current_exe().map_err(|e| format!("the russ binary: {e}"))?;
     let log = out.join("system.log");
     println!(
-        "russ demo: starting the system on {} (log: {})",
+        "russ demo: starting the system on {} (operator seed {}, orientation correction {}; \
+         log: {})",
         args.config.display(),
+        kind.seed,
+        if kind.correction { "on" } else { "off" },
         log.display()
     );
     let started = Instant::now();
     let mut system = System::start(&russ, &config, domain.name(), &log)?;
-    let ipc = Ipc::open(&format!("russ-demo-{}", std::process::id()), &domain)?;
+    let ipc = Ipc::open(&format!("russ-demo-{}", std::process::id()), domain)?;
     let states = ipc.value_subscriber::<channels::RobotStates>()?;
     let latency = ipc.value_subscriber::<channels::Latency>()?;
     let requests = ipc.value_publisher::<channels::ScanRequests>()?;
@@ -185,14 +285,9 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
     drop((states, latency, requests, ipc));
     system.stop();
     println!("{}", headline(&seen, started, length_mm, outcome.is_ok()));
-    let recording = newest_recording(&out)
+    let recording = newest_recording(out)
         .ok_or_else(|| format!("no recording in {}; see {}", out.display(), log.display()))?;
-    let report = crate::report::make(&recording, &out)?;
-    println!("{}", crate::report::summary_lines(&report.summary));
-    println!("  recording: {}", recording.display());
-    println!("  report:    {}", report.html.display());
-    println!("  summary:   {}", report.summary_json.display());
-    outcome.map_err(Into::into)
+    Ok((recording, outcome.map_err(Into::into)))
 }
 
 fn progress_line(state: &RobotState, seen: &Seen) -> String {

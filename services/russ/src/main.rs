@@ -84,6 +84,9 @@ enum Cmd {
         /// Stop after this many seconds.
         #[arg(long)]
         seconds: Option<f64>,
+        /// Also serve the channels live on this address over the Foxglove WebSocket protocol.
+        #[arg(long, num_args = 0..=1, default_missing_value = russ::demo::LIVE_ADDRESS)]
+        live: Option<std::net::SocketAddr>,
     },
     /// Drive the controller's scan (`russ scan start|stop|status`).
     Scan(russ::scan::ScanArgs),
@@ -141,11 +144,12 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
             config,
             out,
             seconds,
+            live,
         } => {
             let (cfg, path, domain) = load(config)?;
             println!(
                 "{}",
-                russ::record::run(&cfg, &path, &domain, &out, seconds)?
+                russ::record::run(&cfg, &path, &domain, &out, seconds, live)?
             );
             Ok(())
         }
@@ -154,7 +158,7 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
                 let stem = recording.file_stem().unwrap_or_default().to_string_lossy();
                 recording.with_file_name(format!("{stem}-report"))
             });
-            let report = russ::report::make(&recording, &out)?;
+            let report = russ::report::make(&recording, &out, None)?;
             println!("{}", russ::report::summary_lines(&report.summary));
             println!("report: {}", report.html.display());
             println!("summary: {}", report.summary_json.display());

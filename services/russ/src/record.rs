@@ -1,5 +1,6 @@
 //! `russ record --out FILE`: records a running system on its own, with the recorder service's
-//! code, until SIGINT/SIGTERM or `--seconds`.
+//! code, until SIGINT/SIGTERM or `--seconds`; `--live ADDR` also serves it over the Foxglove
+//! WebSocket protocol.
 
 use russ_ipc::{Domain, Ipc, Shape};
 use russ_recorder::{RecordedSizes, Recorder};
@@ -17,6 +18,7 @@ pub fn run(
     domain: &Domain,
     out: &Path,
     seconds: Option<f64>,
+    live: Option<std::net::SocketAddr>,
 ) -> Result<String, crate::CliError> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
@@ -32,7 +34,7 @@ pub fn run(
     };
     let config_toml = std::fs::read_to_string(config_path)
         .map_err(|e| format!("cannot read {}: {e}", config_path.display()))?;
-    let mut recorder = Recorder::open(&ipc, sizes, &config_toml, out)?;
+    let mut recorder = Recorder::open(&ipc, sizes, &config_toml, out, live)?;
     eprintln!(
         "russ record: recording domain {} to {} until {}",
         domain.name(),

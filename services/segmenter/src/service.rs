@@ -3,8 +3,8 @@
 //! Each mask is made with one defined attention map: that of the frame `attention_lag_frames`
 //! before its own (0: the same frame's, the estimator in series as in the paper; 1: the previous
 //! frame's, the estimator beside the critical path). The frame waits at most
-//! `models.attention_wait_ms` for that map; past that the newest map there is is used and the
-//! mask is marked `stale_attention`, and with none at all an all-zero map (every vessel). A
+//! `models.attention_wait_ms` for that map; past that the newest older map there is is used and
+//! the mask is marked `stale_attention`, and with none at all an all-zero map (every vessel). A
 //! defined map per mask is what makes a replay give the same masks (`docs/ARCHITECTURE.md`,
 //! determinism). Only the same frame's map has its stage stamps merged into the mask's trace:
 //! another frame's stamps belong to that frame.
@@ -271,17 +271,21 @@ impl SegmenterService {
     }
 }
 
-/// The map of frame `wanted` if one of the two newest is, else the newest.
+/// The newest of the two kept maps that is not newer than frame `wanted`: its map, or else the
+/// latest before it. A newer one is never taken, even when it is there: whether it has come yet
+/// is a matter of timing, and a mask must not depend on timing (a replay's first frame, whose
+/// predecessor has no map, would otherwise get its own frame's map or none by chance).
 fn attention_for(
     maps: &[Option<Received<channels::Attention>>; 2],
     wanted: Option<u64>,
 ) -> Option<&Received<channels::Attention>> {
+    let wanted = wanted?;
     let [older, newest] = maps;
     [newest, older]
         .into_iter()
         .flatten()
-        .find(|m| Some(m.header().trace.seq) == wanted)
-        .or(newest.as_ref())
+        .filter(|m| m.header().trace.seq <= wanted)
+        .max_by_key(|m| m.header().trace.seq)
 }
 
 /// Checks that a frame's header matches the configured frame size.

@@ -85,6 +85,13 @@ pub struct MeanStd {
     pub std: f64,
 }
 
+impl MeanStd {
+    /// `mean <plus_minus> std`, to 0.01.
+    pub fn show(&self, plus_minus: &str) -> String {
+        format!("{:.2} {plus_minus} {:.2}", self.mean, self.std)
+    }
+}
+
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrackingFigures {
     /// `|lateral position|` of the followed vessel's true centroid in the image, during the
@@ -127,6 +134,40 @@ pub struct RecordingFigures {
     pub masks: u64,
 }
 
+/// The paper's Table II: `|d_c|` of each scan without and with the orientation correction
+/// (`russ demo --compare-no-correction`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TableII {
+    pub sweeps: Vec<TableIIRow>,
+}
+
+/// One sweep of [`TableII`]: the operator's seed, and `|d_c|` of the scan without and with the
+/// correction, mm.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct TableIIRow {
+    pub seed: u64,
+    pub without_correction_mm: MeanStd,
+    pub with_correction_mm: MeanStd,
+}
+
+impl TableII {
+    /// The table as text, one sweep a line, as the paper prints it (mean +- std).
+    pub fn text(&self) -> String {
+        let mut text =
+            String::from("Table II, |d_c| during the sweep: without correction | with correction");
+        for (i, row) in self.sweeps.iter().enumerate() {
+            text += &format!(
+                "\n  sweep {} (seed {}): {} mm | {} mm",
+                i + 1,
+                row.seed,
+                row.without_correction_mm.show("+-"),
+                row.with_correction_mm.show("+-")
+            );
+        }
+        text
+    }
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -140,6 +181,9 @@ pub struct Summary {
     pub recording: RecordingFigures,
     /// Service restarts the supervisor made during the recording.
     pub restarts: u64,
+    /// With `russ demo --compare-no-correction` only.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub table_ii: Option<TableII>,
 }
 
 /// One mask of the sweep, placed in time and judged against the truth.
@@ -488,6 +532,7 @@ pub fn analyse(recording: &Recording) -> Analysis {
             masks: recording.masks.len() as u64,
         },
         restarts,
+        table_ii: None,
     };
     Analysis {
         summary,

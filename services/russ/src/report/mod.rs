@@ -6,7 +6,7 @@ pub mod analysis;
 pub mod plots;
 pub mod recording;
 
-use analysis::{Analysis, Summary};
+pub use analysis::{Analysis, Summary, TableII, TableIIRow};
 use plots::Plot;
 pub use recording::{ReadError, Recording};
 use std::fmt::Write as _;
@@ -42,10 +42,15 @@ fn write(path: PathBuf, contents: &[u8]) -> Result<PathBuf, ReportError> {
     Ok(path)
 }
 
-/// Reads `recording` and writes its report into `out`.
-pub fn make(recording: &Path, out: &Path) -> Result<Report, ReportError> {
+/// Reads `recording` and writes its report into `out`, with Table II when given.
+pub fn make(
+    recording: &Path,
+    out: &Path,
+    table_ii: Option<&TableII>,
+) -> Result<Report, ReportError> {
     let recording = Recording::read(recording)?;
-    let analysis = analysis::analyse(&recording);
+    let mut analysis = analysis::analyse(&recording);
+    analysis.summary.table_ii = table_ii.cloned();
     std::fs::create_dir_all(out).map_err(|source| ReportError::Write {
         path: out.to_path_buf(),
         source,
@@ -155,7 +160,27 @@ fn html(recording: &Recording, analysis: &Analysis, plots: &[Plot]) -> String {
             spread.p50, spread.p99, spread.max
         );
     }
-    page.push_str("</table>\n<h2>Figures</h2>\n<ul>");
+    page.push_str("</table>\n");
+    if let Some(table) = &s.table_ii {
+        page.push_str(
+            "<h2 id=\"table-ii\">Table II: orientation correction</h2>\n<p>Mean and standard \
+             deviation of |d_c| (how far the confidence map's centre line is off the image \
+             centre) during the sweep of each scan, mm.</p>\n<table><tr><th>sweep</th>\
+             <th>operator seed</th><th>without correction</th><th>with correction</th></tr>",
+        );
+        for (i, row) in table.sweeps.iter().enumerate() {
+            let _ = write!(
+                page,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                i + 1,
+                row.seed,
+                row.without_correction_mm.show("&plusmn;"),
+                row.with_correction_mm.show("&plusmn;")
+            );
+        }
+        page.push_str("</table>\n");
+    }
+    page.push_str("<h2>Figures</h2>\n<ul>");
     for plot in plots {
         let _ = write!(
             page,
