@@ -91,6 +91,10 @@ pub struct HeuristicParams {
     /// A candidate replaces the current target only when its dwell exceeds the target's by
     /// this factor (hysteresis), ratio. Default 1.5.
     pub switch_ratio: f64,
+    /// ... and does so in this many windows (frames) in a row: a glance wins a window only
+    /// while it fills enough of the dwell window, a deliberate switch keeps winning. Default 8
+    /// (0.27 s at 30 fps; with the defaults a glance up to 0.63 s never moves the target).
+    pub switch_confirm_windows: u32,
     /// Smallest share of the dwell window's gaze mass a candidate needs to become the target,
     /// fraction in [0, 1]. Default 0.2.
     pub min_dwell_fraction: f64,
@@ -112,6 +116,7 @@ impl Default for HeuristicParams {
         HeuristicParams {
             dwell_frames: 20,
             switch_ratio: 1.5,
+            switch_confirm_windows: 8,
             min_dwell_fraction: 0.2,
             capture_margin_px: 4,
             track_radius_px: 6.0,
@@ -124,6 +129,12 @@ impl Validate for HeuristicParams {
     fn validate(&self, at: &str, p: &mut Problems) {
         p.range(key(at, "dwell_frames"), self.dwell_frames, 1, 256);
         p.range(key(at, "switch_ratio"), self.switch_ratio, 1.0, 100.0);
+        p.range(
+            key(at, "switch_confirm_windows"),
+            self.switch_confirm_windows,
+            1,
+            256,
+        );
         p.range(
             key(at, "min_dwell_fraction"),
             self.min_dwell_fraction,

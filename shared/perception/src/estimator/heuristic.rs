@@ -8,8 +8,9 @@
 //! is its share of the summed mass.
 //!
 //! The current target stays until another candidate's dwell exceeds its own by `switch_ratio`
-//! (and reaches `min_dwell_fraction`), so a glance shorter than about half the dwell window
-//! never moves the target, while a deliberate fixation on another vessel does. The previous
+//! (and reaches `min_dwell_fraction`) in `switch_confirm_windows` windows in a row. A glance
+//! moves the dwell only while it lasts, so it wins at most a few windows; a deliberate fixation
+//! on another vessel keeps winning and takes over. The previous
 //! target is found again in the newest mask by its centroid (`track_radius_px`). Without any
 //! gaze the target is kept while its vessel is visible.
 //!
@@ -83,6 +84,8 @@ pub struct HeuristicEstimator {
     candidates: [Candidate; MAX_CANDIDATES],
     n_candidates: usize,
     target: HeuristicTarget,
+    /// The candidate that beat the target in the latest windows, and in how many in a row.
+    challenger: Option<(HeuristicTarget, u32)>,
 }
 
 impl HeuristicEstimator {
@@ -115,6 +118,7 @@ impl HeuristicEstimator {
             candidates: [Candidate::default(); MAX_CANDIDATES],
             n_candidates: 0,
             target: HeuristicTarget::None,
+            challenger: None,
         })
     }
 
@@ -182,9 +186,12 @@ impl HeuristicEstimator {
                 let (d_cur, d_best) = (dwell_of(cur, self), dwell_of(best, self));
                 let clearly_more = d_best >= min_dwell
                     && f64::from(d_best) > self.params.switch_ratio * f64::from(d_cur);
-                Some(if best != cur && clearly_more {
+                Some(if best != cur && clearly_more && self.challenged_by(best) {
                     best
                 } else {
+                    if !(best != cur && clearly_more) {
+                        self.challenger = None;
+                    }
                     cur
                 })
             }
@@ -193,6 +200,9 @@ impl HeuristicEstimator {
         };
 
         let previous = self.target;
+        if chosen != current {
+            self.challenger = None;
+        }
         self.target = match chosen {
             Some(Pick::Vessel(k)) => HeuristicTarget::Vessel {
                 centroid_px: self.candidates[k].centroid_px,
@@ -307,6 +317,31 @@ impl HeuristicEstimator {
     }
 
     /// The candidate whose centroid is nearest to `centroid_px`, if within the track radius.
+    /// Counts one more window in which `best` beat the target (a new challenger starts at
+    /// one); whether it has now done so in `switch_confirm_windows` windows in a row.
+    fn challenged_by(&mut self, best: Pick) -> bool {
+        let radius_sq = (self.params.track_radius_px * self.params.track_radius_px) as f32;
+        let now = match best {
+            Pick::Vessel(k) => HeuristicTarget::Vessel {
+                centroid_px: self.candidates[k].centroid_px,
+            },
+            Pick::Gaze => HeuristicTarget::Gaze,
+        };
+        let same = |a: HeuristicTarget, b: HeuristicTarget| match (a, b) {
+            (
+                HeuristicTarget::Vessel { centroid_px: p },
+                HeuristicTarget::Vessel { centroid_px: q },
+            ) => (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) <= radius_sq,
+            (a, b) => a == b,
+        };
+        let windows = match self.challenger {
+            Some((before, n)) if same(before, now) => n + 1,
+            _ => 1,
+        };
+        self.challenger = Some((now, windows));
+        windows >= self.params.switch_confirm_windows
+    }
+
     fn track(&self, centroid_px: [f32; 2]) -> Option<usize> {
         let radius_sq = (self.params.track_radius_px * self.params.track_radius_px) as f32;
         (0..self.n_candidates)
@@ -450,6 +485,7 @@ mod tests {
     fn params() -> HeuristicParams {
         HeuristicParams {
             dwell_frames: 10,
+            switch_confirm_windows: 1,
             ..HeuristicParams::default()
         }
     }
@@ -460,6 +496,31 @@ mod tests {
             .enumerate()
             .fold((0, f32::MIN), |b, (i, &v)| if v > b.1 { (i, v) } else { b });
         (i % out_side) as f32 + 0.5
+    }
+
+    #[test]
+    fn another_vessel_takes_over_only_after_winning_the_confirm_windows_in_a_row() {
+        let confirm = HeuristicParams {
+            switch_confirm_windows: 3,
+            ..params()
+        };
+        let mut est = HeuristicEstimator::new(FRAMES, SIDE, 64, &confirm).unwrap();
+        let mut out = vec![0.0; 64 * 64];
+        let on_left = |o: HeuristicOutcome| matches!(o.target, HeuristicTarget::Vessel { centroid_px } if centroid_px[0] < 16.0);
+        let (left, mask) = window(10, 0);
+        assert!(on_left(est.estimate(&left, &mask, &mut out).unwrap()));
+        // The right vessel wins (8 of 10 dwell frames) twice: a glance; then the left again.
+        let (right, _) = window(2, 8);
+        for _ in 0..2 {
+            assert!(on_left(est.estimate(&right, &mask, &mut out).unwrap()));
+        }
+        assert!(on_left(est.estimate(&left, &mask, &mut out).unwrap()));
+        // Two more wins are not three in a row either; the third in a row takes over.
+        for _ in 0..2 {
+            assert!(on_left(est.estimate(&right, &mask, &mut out).unwrap()));
+        }
+        let outcome = est.estimate(&right, &mask, &mut out).unwrap();
+        assert!(!on_left(outcome) && outcome.switched, "{outcome:?}");
     }
 
     #[test]
