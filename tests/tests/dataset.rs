@@ -56,7 +56,7 @@ fn dataset_at_a_frame_rate_with_recordings_and_a_plot() {
         "{last}"
     );
     assert_eq!(recordings.heatmap_px, 32);
-    let png = root.join("trace.png");
+    let svg = root.join("trace.svg");
     let text = russ(&[
         "gaze",
         "plot",
@@ -69,11 +69,20 @@ fn dataset_at_a_frame_rate_with_recordings_and_a_plot() {
         "--recording",
         "1",
         "--out",
-        png.to_str().unwrap(),
+        svg.to_str().unwrap(),
     ]);
     assert!(text.contains("valid samples"), "{text}");
-    let bytes = std::fs::read(&png).unwrap();
-    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // Drawn with plotters: two panels of lines (centroids) and circles (samples).
+    let drawing = std::fs::read_to_string(&svg).unwrap();
+    assert!(drawing.starts_with("<svg"), "{}", &drawing[..200]);
+    assert!(
+        drawing.matches("<polyline").count() >= 2,
+        "no centroid lines"
+    );
+    assert!(
+        drawing.matches("<circle").count() > 100,
+        "too few gaze samples drawn"
+    );
     let out = Command::new(bin("russ"))
         .args([
             "gaze",
@@ -85,7 +94,7 @@ fn dataset_at_a_frame_rate_with_recordings_and_a_plot() {
             "--sweep",
             "0",
         ])
-        .args(["--recording", "9", "--out", png.to_str().unwrap()])
+        .args(["--recording", "9", "--out", svg.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -145,4 +154,33 @@ fn pseudo_heatmap_cli_reproduces_the_committed_vector() {
             "{pixel}"
         );
     }
+}
+
+#[test]
+fn sim_compare_writes_the_image_tiles_and_plots_both_histograms() {
+    let real = tempfile::tempdir().unwrap();
+    let out = tempfile::tempdir().unwrap();
+    for (name, value) in [("a.png", 60u8), ("b.png", 120u8)] {
+        let image = russ_sim::image::GrayImage {
+            width: 200,
+            height: 200,
+            pixels: vec![value; 200 * 200],
+        };
+        russ_sim::image::write_png_gray(&real.path().join(name), &image).unwrap();
+    }
+    let (real_dir, out_dir) = (real.path().to_str().unwrap(), out.path().to_str().unwrap());
+    let text = russ(&[
+        "sim", "compare", "--real", real_dir, "--out", out_dir, "--frames", "2",
+    ]);
+    assert!(text.contains("histogram: "), "{text}");
+    let tiles = std::fs::read(out.path().join("compare.png")).unwrap();
+    assert_eq!(&tiles[..8], b"\x89PNG\r\n\x1a\n");
+    // A bar per bin of each set, drawn with plotters.
+    let svg = std::fs::read_to_string(out.path().join("histogram.svg")).unwrap();
+    assert!(svg.starts_with("<svg"), "{}", &svg[..200]);
+    let bars = svg.matches("<rect").count();
+    assert!(
+        bars >= 2 * russ_sim::compare::HISTOGRAM_BINS,
+        "{bars} rects"
+    );
 }

@@ -1,6 +1,7 @@
-//! `russ gaze plot` (one simulated gaze trace against its intended vessel, as a PNG) and
-//! `russ gaze pseudo-heatmap` (the one pseudo attention heatmap implementation, paper eqs.
-//! 1-2, for the Python training code and for checking a second implementation).
+//! `russ gaze plot` (one simulated gaze trace against its intended vessel, as an SVG drawn with
+//! the report's plotting code) and `russ gaze pseudo-heatmap` (the one pseudo attention heatmap
+//! implementation, paper eqs. 1-2, for the Python training code and for checking a second
+//! implementation).
 
 use clap::{Args, Subcommand};
 use russ_vision::pseudo::seeded_rng;
@@ -11,7 +12,7 @@ use std::path::PathBuf;
 /// `russ gaze ...`
 #[derive(Debug, Subcommand)]
 pub enum GazeCmd {
-    /// Plot one gaze recording of a simulated dataset against its intended vessel (PNG).
+    /// Plot one gaze recording of a simulated dataset against its intended vessel (SVG).
     Plot(PlotArgs),
     /// Draw one pseudo attention heatmap (paper eqs. 1-2) and print it as JSON.
     PseudoHeatmap(PseudoArgs),
@@ -28,6 +29,7 @@ pub struct PlotArgs {
     pub sweep: usize,
     #[arg(long)]
     pub recording: usize,
+    /// The SVG file to write.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -116,13 +118,16 @@ pub fn pseudo_heatmap(args: &PseudoArgs) -> Result<PseudoHeatmapJson, crate::Cli
 pub fn run(cmd: GazeCmd) -> Result<(), crate::CliError> {
     match cmd {
         GazeCmd::Plot(args) => {
-            let summary = russ_gaze::plot::plot_recording(
+            let trace = russ_gaze::plot::gaze_trace(
                 &args.data,
                 args.volunteer,
                 args.sweep,
                 args.recording,
-                &args.out,
             )?;
+            let plot = crate::report::plots::gaze_trace(&trace)?;
+            std::fs::write(&args.out, plot.svg)
+                .map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
+            let summary = trace.summary;
             let switch = summary
                 .switch_time_s
                 .map_or("none".to_string(), |t| format!("{t:.2} s"));

@@ -8,8 +8,9 @@ use std::path::PathBuf;
 /// `russ sim ...`
 #[derive(Debug, Subcommand)]
 pub enum SimCmd {
-    /// Render frames of the configured phantom beside real B-mode PNGs: writes compare.png and
-    /// compare.json into OUT and prints the speckle statistics side by side.
+    /// Render frames of the configured phantom beside real B-mode PNGs: writes compare.png (the
+    /// images), histogram.svg (their grey levels) and compare.json into OUT and prints the
+    /// speckle statistics side by side.
     Compare(CompareArgs),
 }
 
@@ -47,7 +48,15 @@ pub fn run_sim(cmd: SimCmd) -> Result<(), crate::CliError> {
         sweep: sim.sweep,
     };
     let report = compare(&args.real, &args.out, &options)?;
+    let plot = crate::report::plots::intensity_histograms(
+        &report.simulated.histogram,
+        &report.real.histogram,
+    )?;
+    let histogram = args.out.join("histogram.svg");
+    std::fs::write(&histogram, plot.svg)
+        .map_err(|e| format!("cannot write {}: {e}", histogram.display()))?;
     print!("{}", format_report(&report));
+    println!("histogram: {}", histogram.display());
     Ok(())
 }
 

@@ -1,32 +1,14 @@
-//! A small PNG of one gaze recording against its intended vessel.
+//! One gaze recording against its intended vessel, as data for a plot (`russ gaze plot` draws
+//! it with the report's plotting code).
 //!
-//! Two panels over the sweep's time: the top one is the gaze `x` (image column), the bottom
-//! one the gaze `y` (image row, 0 at the top as in the image), each at the frame's full pixel
-//! range. Per frame the intended vessel's mask centroid is a thick line coloured by vessel
-//! (1 blue, 2 orange, 3 green), the other vessels in view thin grey lines; every valid tracker
-//! sample is a black dot, so blinks and dropouts are gaps. Frames whose gaze was on another
-//! target than the intended vessel (glances) are shaded yellow, and the intention switch is a
-//! red vertical line.
+//! Over the sweep's time: the gaze `x` (image column) and `y` (image row, 0 at the top as in the
+//! image) of every valid tracker sample (blinks and dropouts are gaps); per frame each vessel's
+//! mask centroid, marked where it is the intended vessel; the frames whose gaze was on another
+//! target than the intended vessel (glances); and the intention switch.
 
 use crate::recording::{GazeDatasetIndex, RecordingError, SweepRecordings, read_npy};
 use ndarray::{Array1, Array4};
 use std::path::Path;
-
-/// Image size, px.
-const WIDTH: usize = 720;
-const PANEL_HEIGHT: usize = 170;
-const MARGIN: usize = 10;
-const HEIGHT: usize = 2 * PANEL_HEIGHT + 3 * MARGIN;
-
-type Rgb = [u8; 3];
-const WHITE: Rgb = [255, 255, 255];
-const FRAME_GREY: Rgb = [150, 150, 150];
-const OTHER_VESSEL: Rgb = [200, 200, 200];
-const GLANCE: Rgb = [255, 240, 170];
-const SWITCH: Rgb = [220, 30, 30];
-const SAMPLE: Rgb = [0, 0, 0];
-/// Colours of vessels 1, 2 and 3.
-const VESSEL: [Rgb; 3] = [[40, 90, 220], [240, 140, 20], [30, 160, 60]];
 
 /// What a plot shows, for the command's summary line.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,77 +24,29 @@ pub struct PlotSummary {
     pub median_distance_px: f64,
 }
 
-/// An RGB canvas.
-struct Canvas {
-    pixels: Vec<u8>,
+/// One vessel's mask centroid at one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CentroidPoint {
+    pub t_s: f64,
+    /// `[x, y]`, px of the frame.
+    pub xy_px: [f64; 2],
+    /// Whether the vessel is the intended one in this frame.
+    pub intended: bool,
 }
 
-impl Canvas {
-    fn new() -> Self {
-        Self {
-            pixels: WHITE.repeat(WIDTH * HEIGHT),
-        }
-    }
-
-    fn set(&mut self, x: i64, y: i64, colour: Rgb) {
-        if (0..WIDTH as i64).contains(&x) && (0..HEIGHT as i64).contains(&y) {
-            let at = (y as usize * WIDTH + x as usize) * 3;
-            self.pixels[at..at + 3].copy_from_slice(&colour);
-        }
-    }
-
-    fn rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, colour: Rgb) {
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                self.set(x, y, colour);
-            }
-        }
-    }
-
-    /// A line of `thickness` px (a square brush) from `a` to `b`.
-    fn line(&mut self, a: [f64; 2], b: [f64; 2], thickness: i64, colour: Rgb) {
-        let steps = (b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil().max(1.0) as usize;
-        let half = thickness / 2;
-        for i in 0..=steps {
-            let s = i as f64 / steps as f64;
-            let x = (a[0] + s * (b[0] - a[0])).round() as i64;
-            let y = (a[1] + s * (b[1] - a[1])).round() as i64;
-            self.rect(
-                x - half,
-                y - half,
-                x - half + thickness - 1,
-                y - half + thickness - 1,
-                colour,
-            );
-        }
-    }
-}
-
-/// Where the panels map time and pixel values.
-struct Axes {
-    duration_s: f64,
+/// Everything a plot of one recording draws.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GazeTrace {
+    pub duration_s: f64,
     /// Frame `[width, height]`, px.
-    frame_px: [f64; 2],
-}
-
-impl Axes {
-    fn x(&self, t_s: f64) -> f64 {
-        let span = (WIDTH - 2 * MARGIN - 1) as f64;
-        MARGIN as f64 + span * t_s / self.duration_s.max(1e-9)
-    }
-
-    /// Canvas row of value `v` (px of the frame) in panel `panel` (0: x, 1: y).
-    fn y(&self, panel: usize, v: f64) -> f64 {
-        let top = (MARGIN + panel * (PANEL_HEIGHT + MARGIN)) as f64;
-        let range = self.frame_px[panel];
-        if panel == 0 {
-            // Column: larger x upwards.
-            top + (PANEL_HEIGHT - 1) as f64 * (1.0 - v / range)
-        } else {
-            // Row: depth downwards, as in the image.
-            top + (PANEL_HEIGHT - 1) as f64 * v / range
-        }
-    }
+    pub frame_px: [f64; 2],
+    /// Glance frames as `(from, to)` s: the frame's interval.
+    pub glances: Vec<(f64, f64)>,
+    /// Per vessel (id = index + 1), its centroid in the frames where it is in view.
+    pub vessels: Vec<Vec<CentroidPoint>>,
+    /// Valid samples: `(t s, x px, y px)`.
+    pub samples: Vec<(f64, f64, f64)>,
+    pub summary: PlotSummary,
 }
 
 /// Centroids `[x, y]` (px, pixel centres at +0.5) of each vessel's mask per frame; `None` when
@@ -140,15 +74,13 @@ fn mask_centroids(masks: &Array4<u8>) -> Vec<Vec<Option<[f64; 2]>>> {
         .collect()
 }
 
-/// Plots recording `recording` of sweep `sweep` of `volunteer` of the dataset at `root` into
-/// `out_png`.
-pub fn plot_recording(
+/// The trace of recording `recording` of sweep `sweep` of `volunteer` of the dataset at `root`.
+pub fn gaze_trace(
     root: &Path,
     volunteer: usize,
     sweep: usize,
     recording: usize,
-    out_png: &Path,
-) -> Result<PlotSummary, RecordingError> {
+) -> Result<GazeTrace, RecordingError> {
     let index = GazeDatasetIndex::load(root)?;
     let record = index.sweep(volunteer, sweep)?;
     let recordings = SweepRecordings::load(root, record)?;
@@ -176,79 +108,27 @@ pub fn plot_recording(
     let centroids = mask_centroids(&masks);
     let n = recordings.frames;
     let row = |k: usize| recording * n + k;
-    let duration_s = times.last().copied().unwrap_or(0.0);
-    let axes = Axes {
-        duration_s,
-        frame_px: [
-            index.dataset.probe.width_px as f64,
-            index.dataset.probe.height_px as f64,
-        ],
-    };
-    let mut canvas = Canvas::new();
-    // Glance frames: shaded from the previous frame's time (their interval) to theirs.
-    let mut glance_frames = 0;
-    for k in 0..n {
-        let (target, intended) = (recordings.target[row(k)], recordings.intention[row(k)]);
-        if target != intended && recordings.heatmap(recording, k).iter().any(|&v| v > 0) {
-            glance_frames += 1;
-            let t0 = if k == 0 { 0.0 } else { times[k - 1] };
-            for panel in 0..2 {
-                let top = (MARGIN + panel * (PANEL_HEIGHT + MARGIN)) as i64;
-                let (x0, x1) = (axes.x(t0).round() as i64, axes.x(times[k]).round() as i64);
-                canvas.rect(x0, top, x1, top + PANEL_HEIGHT as i64 - 1, GLANCE);
-            }
-        }
-    }
-    for panel in 0..2 {
-        let top = (MARGIN + panel * (PANEL_HEIGHT + MARGIN)) as f64;
-        let bottom = top + (PANEL_HEIGHT - 1) as f64;
-        let (left, right) = (MARGIN as f64, (WIDTH - MARGIN - 1) as f64);
-        for (a, b) in [
-            ([left, top], [right, top]),
-            ([left, bottom], [right, bottom]),
-            ([left, top], [left, bottom]),
-            ([right, top], [right, bottom]),
-        ] {
-            canvas.line(a, b, 1, FRAME_GREY);
-        }
-    }
-    // Vessel centroids: the others thin, then the intended one thick on top.
-    for intended_pass in [false, true] {
-        for k in 1..n {
-            for (j, colour) in VESSEL.iter().enumerate().take(masks.dim().1) {
-                let id = j as u8 + 1;
-                let intended =
-                    recordings.intention[row(k)] == id && recordings.intention[row(k - 1)] == id;
-                if intended != intended_pass {
-                    continue;
-                }
-                let (Some(a), Some(b)) = (centroids[k - 1][j], centroids[k][j]) else {
-                    continue;
-                };
-                let (thickness, colour) = if intended {
-                    (3, *colour)
-                } else {
-                    (1, OTHER_VESSEL)
-                };
-                for panel in 0..2 {
-                    canvas.line(
-                        [axes.x(times[k - 1]), axes.y(panel, a[panel])],
-                        [axes.x(times[k]), axes.y(panel, b[panel])],
-                        thickness,
-                        colour,
-                    );
-                }
-            }
-        }
-    }
-    if let Some(t) = schedule.and_then(|s| s.switch_time_s) {
-        let x = axes.x(t);
-        for panel in 0..2 {
-            let top = (MARGIN + panel * (PANEL_HEIGHT + MARGIN)) as f64;
-            canvas.line([x, top], [x, top + (PANEL_HEIGHT - 1) as f64], 2, SWITCH);
-        }
-    }
-    let mut valid_samples = 0;
+    let glances: Vec<(f64, f64)> = (0..n)
+        .filter(|&k| {
+            recordings.target[row(k)] != recordings.intention[row(k)]
+                && recordings.heatmap(recording, k).iter().any(|&v| v > 0)
+        })
+        .map(|k| (if k == 0 { 0.0 } else { times[k - 1] }, times[k]))
+        .collect();
+    let vessels = (0..masks.dim().1)
+        .map(|j| {
+            (0..n)
+                .filter_map(|k| {
+                    centroids[k][j].map(|xy_px| CentroidPoint {
+                        t_s: times[k],
+                        xy_px,
+                        intended: usize::from(recordings.intention[row(k)]) == j + 1,
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let mut samples = Vec::new();
     let mut distances = Vec::new();
     let mut frame = 0;
     for i in 0..recordings.samples {
@@ -260,7 +140,7 @@ pub fn plot_recording(
         if valid == 0.0 {
             continue;
         }
-        valid_samples += 1;
+        samples.push((t, x, y));
         let intended = usize::from(recordings.intention[row(frame)]);
         if let Some(Some(c)) = intended
             .checked_sub(1)
@@ -268,44 +148,29 @@ pub fn plot_recording(
         {
             distances.push((x - c[0]).hypot(y - c[1]));
         }
-        for (panel, v) in [x, y].into_iter().enumerate() {
-            let (cx, cy) = (axes.x(t).round() as i64, axes.y(panel, v).round() as i64);
-            canvas.rect(cx, cy, cx + 1, cy + 1, SAMPLE);
-        }
     }
     distances.sort_by(f64::total_cmp);
     let median_distance_px = distances
         .get(distances.len() / 2)
         .copied()
         .unwrap_or(f64::NAN);
-    write_png(out_png, &canvas)?;
-    Ok(PlotSummary {
+    let summary = PlotSummary {
         frames: n,
         samples: recordings.samples,
-        valid_samples,
-        glance_frames,
+        valid_samples: samples.len(),
+        glance_frames: glances.len(),
         switch_time_s: schedule.and_then(|s| s.switch_time_s),
         median_distance_px,
-    })
-}
-
-fn write_png(path: &Path, canvas: &Canvas) -> Result<(), RecordingError> {
-    let png_error = |reason: String| RecordingError::Png {
-        path: path.to_path_buf(),
-        reason,
     };
-    let file = std::fs::File::create(path).map_err(|source| RecordingError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), WIDTH as u32, HEIGHT as u32);
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder
-        .write_header()
-        .map_err(|e| png_error(e.to_string()))?;
-    writer
-        .write_image_data(&canvas.pixels)
-        .map_err(|e| png_error(e.to_string()))?;
-    writer.finish().map_err(|e| png_error(e.to_string()))
+    Ok(GazeTrace {
+        duration_s: times.last().copied().unwrap_or(0.0),
+        frame_px: [
+            index.dataset.probe.width_px as f64,
+            index.dataset.probe.height_px as f64,
+        ],
+        glances,
+        vessels,
+        samples,
+        summary,
+    })
 }

@@ -72,9 +72,6 @@ pub enum RecordingError {
     /// The dataset lacks what was asked for, or its arrays disagree.
     #[error("{0}")]
     Dataset(String),
-    /// A PNG could not be written.
-    #[error("{path}: cannot encode PNG: {reason}")]
-    Png { path: PathBuf, reason: String },
 }
 
 /// What recordings to make per sweep.

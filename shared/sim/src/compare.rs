@@ -26,7 +26,6 @@ pub const PANEL_SIZE: usize = 256;
 /// Histogram bins over 0..=255 (8 grey levels each).
 pub const HISTOGRAM_BINS: usize = 32;
 const PATCH: usize = 16;
-const HISTOGRAM_HEIGHT: usize = 160;
 
 /// What to render and how many real images to take.
 #[derive(Debug, Clone, Default)]
@@ -75,8 +74,9 @@ pub struct CompareReport {
 }
 
 /// Renders `options.frames` frames along the sweep, loads as many real PNGs from `real_dir`
-/// (evenly spread over the sorted file list), writes `compare.png` (simulated row, real row,
-/// histogram row) and `compare.json` into `out_dir`, and returns the statistics.
+/// (evenly spread over the sorted file list), writes `compare.png` (simulated row above the
+/// real row) and `compare.json` into `out_dir`, and returns the statistics (the caller plots
+/// their histograms).
 pub fn compare(
     real_dir: &Path,
     out_dir: &Path,
@@ -114,7 +114,7 @@ pub fn compare(
     let real_stats = speckle_stats(&real);
     std::fs::create_dir_all(out_dir).map_err(|e| SimError::io(out_dir, e))?;
     let panel_png = out_dir.join("compare.png");
-    write_panel(&panel_png, &simulated, &real, &sim_stats, &real_stats)?;
+    write_tiles(&panel_png, &simulated, &real)?;
     let report_json = out_dir.join("compare.json");
     let report = CompareReport {
         simulated: sim_stats,
@@ -287,57 +287,21 @@ fn autocorrelation_fwhm(image: &GrayImage, x: usize, y: usize, step: (usize, usi
     PATCH as f64
 }
 
-/// Panel: simulated tiles on top, real tiles below, then the two histograms as bar plots
-/// (simulated orange on the left, real blue on the right, same scale).
-fn write_panel(
-    path: &Path,
-    simulated: &[GrayImage],
-    real: &[GrayImage],
-    sim_stats: &SpeckleStats,
-    real_stats: &SpeckleStats,
-) -> Result<(), SimError> {
+/// The images as tiles: simulated on top, real below.
+fn write_tiles(path: &Path, simulated: &[GrayImage], real: &[GrayImage]) -> Result<(), SimError> {
     let tiles = simulated.len().max(real.len()).max(2);
     let width = tiles * PANEL_SIZE;
-    let height = 2 * PANEL_SIZE + HISTOGRAM_HEIGHT;
+    let height = 2 * PANEL_SIZE;
     let mut rgb = vec![0u8; width * height * 3];
-    let mut put = |x: usize, y: usize, c: [u8; 3]| {
-        let i = (y * width + x) * 3;
-        rgb[i..i + 3].copy_from_slice(&c);
-    };
     for (band, images) in [simulated, real].iter().enumerate() {
         for (k, im) in images.iter().enumerate() {
             for y in 0..PANEL_SIZE {
                 for x in 0..PANEL_SIZE {
                     let v = im.pixels[y * PANEL_SIZE + x];
-                    put(k * PANEL_SIZE + x, band * PANEL_SIZE + y, [v, v, v]);
+                    let i = ((band * PANEL_SIZE + y) * width + k * PANEL_SIZE + x) * 3;
+                    rgb[i..i + 3].copy_from_slice(&[v, v, v]);
                 }
             }
-        }
-    }
-    let peak = sim_stats
-        .histogram
-        .iter()
-        .chain(&real_stats.histogram)
-        .fold(1e-9, |a: f64, &b| a.max(b));
-    let plot_width = width / 2;
-    let bar_width = plot_width / HISTOGRAM_BINS;
-    let top = 2 * PANEL_SIZE;
-    for (side, (stats, colour)) in [(sim_stats, [255, 150, 40]), (real_stats, [70, 140, 255])]
-        .into_iter()
-        .enumerate()
-    {
-        for (bin, &h) in stats.histogram.iter().enumerate() {
-            let bar = ((h / peak) * (HISTOGRAM_HEIGHT - 8) as f64).round() as usize;
-            let x0 = side * plot_width + bin * bar_width;
-            for x in x0 + 1..x0 + bar_width.max(2) - 1 {
-                for y in 0..bar {
-                    put(x, top + HISTOGRAM_HEIGHT - 1 - y, colour);
-                }
-            }
-        }
-        // Baseline, so empty bins are visible as such.
-        for x in side * plot_width..(side + 1) * plot_width {
-            put(x, top + HISTOGRAM_HEIGHT - 1, [200, 200, 200]);
         }
     }
     write_png_rgb(path, width, height, &rgb)

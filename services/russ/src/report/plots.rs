@@ -496,3 +496,135 @@ fn control(analysis: &Analysis) -> Result<Plot, PlotError> {
         Ok(())
     })
 }
+
+/// `russ gaze plot`: one simulated gaze recording against its intended vessel. Two panels over
+/// the sweep: gaze `x` (image column) and `y` (image row, 0 at the top, so depth goes down as in
+/// the image), the samples as black dots over each vessel's mask centroid (the intended vessel
+/// thick in its colour, the others thin grey), glance frames shaded, the switch in red.
+pub fn gaze_trace(trace: &russ_gaze::plot::GazeTrace) -> Result<Plot, PlotError> {
+    draw(
+        "gaze-trace",
+        "Gaze against the intended vessel",
+        TALL,
+        |root| {
+            let panels = root.split_evenly((2, 1));
+            for (axis, area) in panels.iter().enumerate() {
+                let range = trace.frame_px[axis];
+                // Rows grow downwards in the image: the y panel runs from its top down.
+                let values = if axis == 0 { 0.0..range } else { range..0.0 };
+                let mut chart = new_chart(
+                    area,
+                    "",
+                    0.0..trace.duration_s.max(1e-3),
+                    values,
+                    (
+                        "s since the sweep started",
+                        if axis == 0 {
+                            "gaze x, image column (px)"
+                        } else {
+                            "gaze y, image row (px)"
+                        },
+                    ),
+                )?;
+                let (lo, hi) = (0.0, range);
+                chart
+                    .draw_series(trace.glances.iter().map(|&(from, to)| {
+                        Rectangle::new([(from, lo), (to, hi)], RGBColor(255, 240, 170).filled())
+                    }))?
+                    .label("glance")
+                    .legend(|(x, y)| {
+                        Rectangle::new(
+                            [(x, y - 5), (x + 16, y + 5)],
+                            RGBColor(255, 240, 170).filled(),
+                        )
+                    });
+                for (j, points) in trace.vessels.iter().enumerate() {
+                    let id = j as u8 + 1;
+                    for intended in [false, true] {
+                        // Consecutive frames of one kind as one line.
+                        let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
+                        let mut previous_in_run = false;
+                        for p in points {
+                            let in_run = p.intended == intended;
+                            if in_run && !previous_in_run {
+                                runs.push(Vec::new());
+                            }
+                            if in_run && let Some(run) = runs.last_mut() {
+                                run.push((p.t_s, p.xy_px[axis]));
+                            }
+                            previous_in_run = in_run;
+                        }
+                        let style = if intended {
+                            vessel_colour(id).stroke_width(3)
+                        } else {
+                            RGBColor(200, 200, 200).stroke_width(1)
+                        };
+                        for run in runs {
+                            chart.draw_series(LineSeries::new(run, style))?;
+                        }
+                    }
+                    if axis == 0 && points.iter().any(|p| p.intended) {
+                        chart
+                            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+                            .label(format!("vessel {id}, intended"))
+                            .legend(move |(x, y)| {
+                                PathElement::new(
+                                    [(x, y), (x + 16, y)],
+                                    vessel_colour(id).stroke_width(3),
+                                )
+                            });
+                    }
+                }
+                chart
+                    .draw_series(trace.samples.iter().map(|&(t, x, y)| {
+                        Circle::new((t, if axis == 0 { x } else { y }), 1, BLACK.filled())
+                    }))?
+                    .label("gaze sample")
+                    .legend(|(x, y)| Circle::new((x + 8, y), 2, BLACK.filled()));
+                if let Some(t) = trace.summary.switch_time_s {
+                    chart
+                        .draw_series(LineSeries::new([(t, lo), (t, hi)], RED.stroke_width(2)))?
+                        .label("intention switch")
+                        .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED));
+                }
+                if axis == 0 {
+                    legend(&mut chart)?;
+                }
+            }
+            Ok(())
+        },
+    )
+}
+
+/// `russ sim compare`: the grey-level histograms of the simulated and the real images, as the
+/// share of pixels per bin of equal width over 0-255.
+pub fn intensity_histograms(simulated: &[f64], real: &[f64]) -> Result<Plot, PlotError> {
+    draw("histogram", "Grey-level histograms", SIZE, |root| {
+        let bins = simulated.len().max(real.len()).max(1);
+        let width = 256.0 / bins as f64;
+        let (_, top) = range(simulated.iter().chain(real).copied(), 0.0);
+        let mut chart = new_chart(
+            root,
+            "Grey levels: simulated and real B-mode",
+            0.0..256.0,
+            0.0..top * 1.1,
+            ("grey level", "share of pixels"),
+        )?;
+        for (values, colour, label, offset) in [
+            (simulated, PALETTE[1], "simulated", 0.0),
+            (real, PALETTE[0], "real", 0.5),
+        ] {
+            chart
+                .draw_series(values.iter().enumerate().map(|(k, &h)| {
+                    let x0 = k as f64 * width + offset * width;
+                    Rectangle::new([(x0, 0.0), (x0 + 0.5 * width, h)], colour.filled())
+                }))?
+                .label(label)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 16, y + 5)], colour.filled())
+                });
+        }
+        legend(&mut chart)?;
+        Ok(())
+    })
+}
