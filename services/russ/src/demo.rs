@@ -3,6 +3,8 @@
 //! commandable, shows its progress on the terminal (phase, distance, force, session, the
 //! end-to-end latency), stops everything when the scan is done, writes the scan report of the
 //! recording (`OUT/report.html`, `OUT/summary.json`, [`crate::report`]) and prints its summary.
+//! The progress line names the vessel the newest mask follows (in simulation, by the truth of
+//! its frame, as the report judges it).
 //!
 //! `--compare-no-correction` makes the paper's Table II: each of `--sweeps` scans (operator
 //! seeds `seed`, `seed + 1`, ...) runs once with the orientation correction and once without,
@@ -10,14 +12,16 @@
 //! the correction) gets the table of `|d_c|` of every scan.
 
 use crate::experiment::{System, set_toml_key};
+use crate::report::analysis::followed_vessel;
 use crate::report::{TableII, TableIIRow};
 use indicatif::{ProgressBar, ProgressStyle};
 use russ_core::latency::name_str;
-use russ_core::messages::{RobotState, ScanRequest};
-use russ_ipc::{Domain, Ipc, channels};
+use russ_core::messages::{RobotState, ScanRequest, SimTruthHeader, VesselMaskHeader};
+use russ_ipc::{Domain, Ipc, Shape, channels};
 use russ_robot::control::ScanPhase;
 use russ_robot::fri::SessionState;
 use russ_system::SystemConfig;
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -67,6 +71,59 @@ struct Seen {
     scan_ended: Option<Instant>,
     /// The controller's end-to-end row: p50, p99, max (ns), count, budget misses.
     end_to_end: Option<(u64, u64, u64, u64, u64)>,
+    /// The newest frames' simulator truth.
+    truths: VecDeque<FrameTruth>,
+    followed: Followed,
+}
+
+/// What the newest mask's target is, for the progress line.
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+enum Followed {
+    /// No mask yet.
+    #[default]
+    Unknown,
+    /// The mask found no target.
+    NoTarget,
+    /// A target, but no simulator truth to name it (a lab).
+    Target,
+    /// A target that is this vessel of the phantom (0: none of them).
+    Vessel(u8),
+}
+
+/// A frame's number and each of its vessels' id and true centroid (`[lateral, depth]` mm).
+type FrameTruth = (u64, Vec<(u8, [f32; 2])>);
+
+/// Frames of simulator truth kept for the masks that come after them.
+const TRUTHS_KEPT: usize = 8;
+
+impl Seen {
+    fn take_truth(&mut self, header: &SimTruthHeader) {
+        let vessels = header
+            .vessels
+            .iter()
+            .take(header.n_vessels as usize)
+            .map(|v| (v.id, v.centroid_mm))
+            .collect();
+        if self.truths.len() == TRUTHS_KEPT {
+            self.truths.pop_front();
+        }
+        self.truths.push_back((header.trace.seq, vessels));
+    }
+
+    fn take_mask(&mut self, header: &VesselMaskHeader) {
+        let target = header.target;
+        self.followed = if target.found == 0 {
+            Followed::NoTarget
+        } else if let Some((_, vessels)) =
+            self.truths.iter().find(|(seq, _)| *seq == header.trace.seq)
+        {
+            Followed::Vessel(
+                followed_vessel(target.centroid_mm, vessels.iter().copied()).unwrap_or(0),
+            )
+        } else {
+            Followed::Target
+        };
+    }
 }
 
 fn toml_string(s: &str) -> String {
@@ -217,6 +274,11 @@ fn scan(
     let ipc = Ipc::open(&format!("russ-demo-{}", std::process::id()), domain)?;
     let states = ipc.value_subscriber::<channels::RobotStates>()?;
     let latency = ipc.value_subscriber::<channels::Latency>()?;
+    let sizes = &base.sizes;
+    let masks = ipc
+        .subscriber::<channels::Masks>(Shape::image(sizes.segmenter_size, sizes.segmenter_size))?;
+    let truths =
+        ipc.subscriber::<channels::SimTruth>(Shape::image(sizes.frame_width, sizes.frame_height))?;
     let requests = ipc.value_publisher::<channels::ScanRequests>()?;
     let length_mm = base.robot.control.scan_length_m * 1e3;
     let bar = ProgressBar::new(length_mm.round() as u64);
@@ -243,6 +305,12 @@ fn scan(
         }
         while let Some(state) = states.receive()? {
             seen.newest = Some(state);
+        }
+        while let Some(truth) = truths.receive()? {
+            seen.take_truth(truth.header());
+        }
+        while let Some(mask) = masks.receive()? {
+            seen.take_mask(mask.header());
         }
         while let Some(snapshot) = latency.receive()? {
             if name_str(&snapshot.process) == "controller"
@@ -282,7 +350,7 @@ fn scan(
     };
     bar.finish_and_clear();
     // This node goes first: stopping, the supervisor removes the domain's files.
-    drop((states, latency, requests, ipc));
+    drop((states, latency, masks, truths, requests, ipc));
     system.stop();
     println!("{}", headline(&seen, started, length_mm, outcome.is_ok()));
     let recording = newest_recording(out)
@@ -306,8 +374,15 @@ fn progress_line(state: &RobotState, seen: &Seen) -> String {
     } else {
         ""
     };
+    let followed = match seen.followed {
+        Followed::Unknown => "-".to_string(),
+        Followed::NoTarget => "no target".to_string(),
+        Followed::Target => "a target".to_string(),
+        Followed::Vessel(0) => "no phantom vessel".to_string(),
+        Followed::Vessel(id) => format!("vessel {id}"),
+    };
     format!(
-        "{phase:<8} force {:.1}/{:.1} N  {session}  end-to-end {e2e}{gaze}",
+        "{phase:<8} following {followed:<17} force {:.1}/{:.1} N  {session}  end-to-end {e2e}{gaze}",
         state.force_z_n, state.force_setpoint_n
     )
 }

@@ -81,7 +81,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/sim-truth",
         carries: "simulator truth of a frame",
         publishers: &["grabber"],
-        subscribers: &[opt("gaze"), opt("recorder")],
+        subscribers: &[opt("gaze"), opt("recorder"), opt("russ demo")],
         many_publishers: false,
     },
     ChannelSpec {
@@ -123,6 +123,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("recorder"),
             opt("grabber"),
             opt("russ replay"),
+            opt("russ demo"),
         ],
         many_publishers: false,
     },

@@ -186,6 +186,23 @@ pub struct Summary {
     pub table_ii: Option<TableII>,
 }
 
+/// The vessel a mask's target is: the one of `vessels` (each with its true centroid, `[lateral,
+/// depth]` mm in the image) nearest the target's centroid, if within [`FOLLOW_TOLERANCE_MM`].
+pub fn followed_vessel<V>(
+    target_centroid_mm: [f32; 2],
+    vessels: impl Iterator<Item = (V, [f32; 2])>,
+) -> Option<V> {
+    vessels
+        .map(|(v, c)| {
+            let dx = f64::from(c[0] - target_centroid_mm[0]);
+            let dz = f64::from(c[1] - target_centroid_mm[1]);
+            (v, dx.hypot(dz))
+        })
+        .filter(|(_, d)| *d <= FOLLOW_TOLERANCE_MM)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(v, _)| v)
+}
+
 /// One mask of the sweep, placed in time and judged against the truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MaskPoint {
@@ -373,17 +390,10 @@ pub fn analyse(recording: &Recording) -> Analysis {
         let operator = recording.operator.get(&m.seq);
         let truth = recording.truth.get(&m.seq);
         let followed = match (m.target_found, truth) {
-            (true, Some(truth)) => truth
-                .vessels
-                .iter()
-                .map(|v| {
-                    let dx = f64::from(v.centroid_mm[0] - m.target_centroid_mm[0]);
-                    let dz = f64::from(v.centroid_mm[1] - m.target_centroid_mm[1]);
-                    (v, dx.hypot(dz))
-                })
-                .filter(|(_, d)| *d <= FOLLOW_TOLERANCE_MM)
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(v, _)| v),
+            (true, Some(truth)) => followed_vessel(
+                m.target_centroid_mm,
+                truth.vessels.iter().map(|v| (v, v.centroid_mm)),
+            ),
             _ => None,
         };
         masks.push(MaskPoint {
