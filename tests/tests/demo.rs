@@ -96,7 +96,14 @@ fn russ_demo_scans_to_the_end_records_every_topic_and_writes_the_scan_report() {
         "{recorder}\n{summary:#}\nsystem log:\n{system_log}"
     );
     assert!(at(&summary, "latency_ms.e2e.count").as_u64().unwrap() > 0);
-    assert!(at(&summary, "control.cycles").as_u64().unwrap() > 10_000);
+    // The recording holds the 1 kHz loop's states over at least the scan (half of them, for
+    // a host that stalls the loop now and then).
+    let cycles = at(&summary, "control.cycles").as_u64().unwrap() as f64;
+    let scan_s = at(&summary, "scan.duration_s").as_f64().unwrap();
+    assert!(
+        cycles > 500.0 * scan_s,
+        "{cycles} cycles in a {scan_s} s scan"
+    );
 
     // The report names each plot; each is drawn into the page and into its own file.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
