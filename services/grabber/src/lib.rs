@@ -491,9 +491,10 @@ impl Service for GrabberService {
                     if !*finished_reported {
                         tracing::info!(
                             "the recording's {} frames went out ({} without waiting for the \
-                             one before, lockstep timeouts)",
+                             one before, lockstep timeouts; {} receive errors)",
                             source.len(),
-                            source.lockstep_timeouts
+                            source.lockstep_timeouts,
+                            source.receive_errors
                         );
                         *finished_reported = true;
                     }

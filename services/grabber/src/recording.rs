@@ -60,6 +60,8 @@ pub struct RecordingSource {
     sent_ns: u64,
     /// Frames sent before the previous one was done, because the wait timed out.
     pub lockstep_timeouts: u64,
+    /// Masks or attention maps that could not be received.
+    pub receive_errors: u64,
 }
 
 impl RecordingSource {
@@ -96,6 +98,7 @@ impl RecordingSource {
             started_ns: None,
             sent_ns: 0,
             lockstep_timeouts: 0,
+            receive_errors: 0,
         })
     }
 
@@ -153,13 +156,28 @@ impl RecordingSource {
         (pose, f.info.seq, f.info.pixel_spacing_mm, &f.pixels)
     }
 
-    /// Notes the newest mask and attention map that went out.
+    /// Notes the newest mask and attention map that went out. A receive error ends the drain
+    /// and is counted: the frame then waits, at worst until the lockstep timeout.
     fn take_done(&mut self) {
-        while let Ok(Some(m)) = self.masks.receive() {
-            self.newest_mask = Some(m.header().trace.seq);
+        loop {
+            match self.masks.receive() {
+                Ok(Some(m)) => self.newest_mask = Some(m.header().trace.seq),
+                Ok(None) => break,
+                Err(_) => {
+                    self.receive_errors += 1;
+                    break;
+                }
+            }
         }
-        while let Ok(Some(a)) = self.attention.receive() {
-            self.newest_attention = Some(a.header().trace.seq);
+        loop {
+            match self.attention.receive() {
+                Ok(Some(a)) => self.newest_attention = Some(a.header().trace.seq),
+                Ok(None) => break,
+                Err(_) => {
+                    self.receive_errors += 1;
+                    break;
+                }
+            }
         }
     }
 }

@@ -186,12 +186,13 @@ impl HeuristicEstimator {
                 let (d_cur, d_best) = (dwell_of(cur, self), dwell_of(best, self));
                 let clearly_more = d_best >= min_dwell
                     && f64::from(d_best) > self.params.switch_ratio * f64::from(d_cur);
-                Some(if best != cur && clearly_more && self.challenged_by(best) {
+                let challenging = best != cur && clearly_more;
+                if !challenging {
+                    self.challenger = None;
+                }
+                Some(if challenging && self.challenged_by(best) {
                     best
                 } else {
-                    if !(best != cur && clearly_more) {
-                        self.challenger = None;
-                    }
                     cur
                 })
             }
