@@ -371,10 +371,97 @@ pub fn sim_config(dir: &std::path::Path, domain: &str, set: &[(&str, &str)]) -> 
                 out.push('\n');
             }
         }
+        if line.trim() == "[services.display]" {
+            out.push_str(DISPLAY_OFF);
+        }
     }
     let path = dir.join("config.toml");
     std::fs::write(&path, out).expect("write the test config");
     path
+}
+
+/// What [`sim_config`] writes into `[services.display]`: tests run headless, whatever session
+/// they are started from, unless they start their own X server ([`display_on`]).
+const DISPLAY_OFF: &str = "enabled = false\n";
+
+/// Turns the operator display of a [`sim_config`] file back on.
+pub fn display_on(config: &std::path::Path) {
+    let text = std::fs::read_to_string(config).expect("the test config");
+    let on = text.replacen(
+        &format!("[services.display]\n{DISPLAY_OFF}"),
+        "[services.display]\nenabled = true\n",
+        1,
+    );
+    assert_ne!(on, text, "no [services.display] in {}", config.display());
+    std::fs::write(config, on).expect("the test config");
+}
+
+/// An X server of the test's own (Xvfb, 1920 x 1080), for the operator display; stopped when
+/// dropped. `display` is the value for `DISPLAY`.
+pub struct XServer {
+    child: Child,
+    pub display: String,
+}
+
+impl XServer {
+    pub fn start() -> XServer {
+        let first = 200 + std::process::id() % 500;
+        for number in first..first + 50 {
+            if std::path::Path::new(&format!("/tmp/.X{number}-lock")).exists() {
+                continue;
+            }
+            let mut child = Command::new("Xvfb")
+                .arg(format!(":{number}"))
+                .args(["-screen", "0", "1920x1080x24", "-nolisten", "tcp"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("Xvfb runs (scripts/test installs the xvfb package)");
+            let socket = format!("/tmp/.X11-unix/X{number}");
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = child.try_wait() {
+                    break;
+                }
+                if std::path::Path::new(&socket).exists() {
+                    return XServer {
+                        child,
+                        display: format!(":{number}"),
+                    };
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        panic!(
+            "no X display number free for Xvfb in {first}..{}",
+            first + 50
+        );
+    }
+
+    /// Runs `xdotool ARGS` on this server (moving and resizing windows as a window manager
+    /// or the operator would); returns its standard output.
+    pub fn xdotool(&self, args: &[&str]) -> String {
+        let out = Command::new("xdotool")
+            .args(args)
+            .env("DISPLAY", &self.display)
+            .output()
+            .expect("xdotool runs (scripts/test installs the xdotool package)");
+        assert!(
+            out.status.success(),
+            "xdotool {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).to_string()
+    }
+}
+
+impl Drop for XServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
 
 /// Every topic the recorder writes in a simulated system.

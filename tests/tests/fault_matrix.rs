@@ -8,6 +8,12 @@
 
 use russ_core::messages::RobotState;
 use russ_ipc::graph::SERVICES;
+
+/// The services hit: all but the operator display, which this system runs without (no X
+/// server here); `tests/tests/display.rs` kills that one.
+fn victims() -> impl Iterator<Item = &'static str> {
+    SERVICES.into_iter().filter(|&s| s != "display")
+}
 use russ_ipc::{Domain, Ipc, ValueSubscriber, channels};
 use russ_robot::control::ScanPhase;
 use russ_robot::kinematics::JOINT_VELOCITY_LIMITS_RAD_S;
@@ -144,11 +150,10 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
         let deadline = Instant::now() + timeout;
         loop {
             let st = status(&status_path);
-            let pids: BTreeMap<String, u32> = SERVICES
-                .iter()
-                .filter_map(|&s| Some((s.to_string(), running_pid(st.get(s)?)?)))
+            let pids: BTreeMap<String, u32> = victims()
+                .filter_map(|s| Some((s.to_string(), running_pid(st.get(s)?)?)))
                 .collect();
-            if pids.len() == SERVICES.len() {
+            if pids.len() == victims().count() {
                 return pids;
             }
             assert!(
@@ -183,7 +188,7 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
 
     let mut recoveries = Vec::new();
     for signal in [libc::SIGKILL, libc::SIGSTOP] {
-        for &victim in &SERVICES {
+        for victim in victims() {
             let old = pids[victim];
             // SAFETY: signalling a child of the supervisor by pid.
             unsafe { libc::kill(old as i32, signal) };

@@ -6,14 +6,16 @@ use crate::{
     GazeStats, HeatmapBuilder, InputError, RecordingInput, ReplayInput, SimInput, UdpInput,
 };
 use russ_core::latency::LatencyRecorder;
-use russ_core::messages::{GazeSample, OperatorTruthSlot};
+use russ_core::messages::{DisplayGeometry, GazeSample, OperatorTruthSlot};
 use russ_core::{Stage, monotonic_ns};
 use russ_gaze::presence::{PresenceChange, PresenceTracker};
 use russ_gaze::{
     FrameGeometry, GazeIngest, GazeParamsError, GazePoint, GazeSection, GazeSource, OperatorParams,
+    ScreenMapping, TrackerScreenParams,
 };
 use russ_ipc::{
-    ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, ValuePublisher, channels,
+    ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, ValuePublisher, ValueSubscriber,
+    channels,
 };
 use russ_service::{Context, Reporter, STEP_WAIT, Service, Step};
 use std::time::Duration;
@@ -63,6 +65,11 @@ pub struct GazeService {
     frames: SliceSubscriber<channels::Frames>,
     heatmaps: SlicePublisher<channels::GazeHeatmaps>,
     samples: ValuePublisher<channels::GazeSamples>,
+    /// The operator display's layouts; the newest usable one maps the tracker's coordinates.
+    layouts: ValueSubscriber<channels::DisplayGeometries>,
+    layout: Option<DisplayGeometry>,
+    tracker: TrackerScreenParams,
+    frame_grid: [usize; 2],
     side: u32,
     max_interval_ns: i64,
     latency: LatencyRecorder,
@@ -113,6 +120,7 @@ impl Service for GazeService {
             .ipc
             .publisher::<channels::GazeHeatmaps>(Shape::image(side, side))?;
         let samples = ctx.ipc.value_publisher::<channels::GazeSamples>()?;
+        let layouts = ctx.ipc.value_subscriber::<channels::DisplayGeometries>()?;
         let input = open_input(ctx, &gaze, frame_shape, &gaze.operator)?;
         tracing::info!(
             "source {:?}, frames {}x{}, heatmaps {side}x{side}",
@@ -127,6 +135,10 @@ impl Service for GazeService {
             frames,
             heatmaps,
             samples,
+            layouts,
+            layout: None,
+            tracker: gaze.ingest.tracker.clone(),
+            frame_grid: [sizes.frame_width as usize, sizes.frame_height as usize],
             side,
             max_interval_ns,
             latency: LatencyRecorder::new(ctx.budget_ns()),
@@ -143,6 +155,7 @@ impl Service for GazeService {
     }
 
     fn step(&mut self, _ctx: &mut Context) -> Result<Step, ServiceError> {
+        self.follow_display();
         self.poll_udp();
         self.forward();
         loop {
@@ -215,6 +228,44 @@ fn open_input(
 }
 
 impl GazeService {
+    /// Takes the operator display's newest layout into the screen mapping. Samples already
+    /// mapped keep the layout they were looked at with.
+    fn follow_display(&mut self) {
+        let newest = match self.layouts.receive_latest() {
+            Ok(Some(geometry)) => geometry,
+            Ok(None) => return,
+            Err(e) => {
+                self.stats.channel_errors += 1;
+                self.reporter.warn("display layout receive", e);
+                return;
+            }
+        };
+        if self.layout.is_some_and(|l| l.same_layout(&newest)) {
+            return;
+        }
+        let [width, height] = self.frame_grid;
+        match ScreenMapping::from_display(&newest, &self.tracker, width, height) {
+            Ok(mapping) => {
+                self.ingest.set_mapping(mapping);
+                self.stats.display_layouts += 1;
+                let [x, y, w, h] = newest.image_px;
+                tracing::info!(
+                    "gaze mapped by the display's layout {} (pid {}): image at {x:.0},{y:.0} \
+                     {w:.0}x{h:.0} px of a {}x{} px monitor",
+                    newest.revision,
+                    newest.pid,
+                    newest.monitor_px[0],
+                    newest.monitor_px[1]
+                );
+            }
+            Err(e) => {
+                self.stats.display_layouts_refused += 1;
+                self.reporter.warn("display layout refused", e);
+            }
+        }
+        self.layout = Some(newest);
+    }
+
     /// Reads every queued tracker datagram (source `udp`).
     fn poll_udp(&mut self) {
         if let Input::Udp(udp) = &mut self.input {

@@ -29,13 +29,18 @@ pub struct GazeStats {
     pub recorded_samples: u64,
     /// Frames not in the recording being played (their own capture time closed their gaze).
     pub unrecorded_frames: u64,
+    /// Operator display layouts taken into the screen mapping.
+    pub display_layouts: u64,
+    /// Display layouts refused (unusable, or drawn for another frame size); the mapping before
+    /// stays.
+    pub display_layouts_refused: u64,
 }
 
 impl fmt::Display for GazeStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let i = &self.ingest;
         let b = &self.binning;
-        let fields: [(&str, u64); 36] = [
+        let fields: [(&str, u64); 38] = [
             ("heatmaps", self.heatmaps),
             ("heatmaps_with_gaze", self.heatmaps_with_gaze),
             ("datagrams_accepted", i.datagrams_accepted),
@@ -70,6 +75,8 @@ impl fmt::Display for GazeStats {
             ("silences", self.silences),
             ("recorded_samples", self.recorded_samples),
             ("unrecorded_frames", self.unrecorded_frames),
+            ("display_layouts", self.display_layouts),
+            ("display_layouts_refused", self.display_layouts_refused),
             ("samples_seen", i.samples_seen()),
             ("datagrams_refused", datagrams_refused(i)),
         ];

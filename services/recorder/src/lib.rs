@@ -96,7 +96,7 @@ fn stamps(trace: &Trace) -> [u64; 2 * Stage::COUNT] {
 pub struct FrameRecord {
     pub seq: u64,
     pub capture_ns: u64,
-    /// `[received, done]` per stage (grabber, gaze, history, estimator, segmenter, controller).
+    /// `[received, done]` per stage (grabber, gaze, history, estimator, segmenter, controller, display).
     pub stamps_ns: [u64; 2 * Stage::COUNT],
     pub width: u32,
     pub height: u32,

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod check_cmd;
 pub mod dataset_cmd;
 pub mod demo;
+pub mod display_cmd;
 pub mod eval;
 pub mod experiment;
 pub mod gaze_cmd;

@@ -43,6 +43,9 @@ enum Cmd {
         /// Comma-separated service names to start (default: every enabled service).
         #[arg(long, value_delimiter = ',')]
         only: Option<Vec<String>>,
+        /// Leave the operator display out (it is also left out without a graphical session).
+        #[arg(long)]
+        headless: bool,
     },
     /// Each service's pid, state, restart count and heartbeat age, and the FRI link
     /// conditions of the controller and robot-sim.
@@ -52,6 +55,17 @@ enum Cmd {
         /// How long to listen for the link conditions (published once a second), ms.
         #[arg(long, default_value_t = 1200)]
         link_ms: u64,
+    },
+    /// Ask the running operator display for what its window shows, as a PNG.
+    Display {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where to write it.
+        #[arg(long)]
+        snapshot: PathBuf,
+        /// How long to wait for the display's answer, ms.
+        #[arg(long, default_value_t = 3000)]
+        timeout_ms: u64,
     },
     /// The live latency table of every running stage.
     Latency {
@@ -189,13 +203,18 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
             }
             Ok(())
         }
-        Cmd::Up { config, only } => {
+        Cmd::Up {
+            config,
+            only,
+            headless,
+        } => {
             let (cfg, config_path, domain) = load(config)?;
             let config_path = std::fs::canonicalize(&config_path).unwrap_or(config_path);
             let opts = russ::supervisor::UpOptions {
                 config_path,
                 only,
                 domain,
+                headless,
             };
             Ok(russ::supervisor::Supervisor::new(cfg, opts).and_then(|s| s.run())?)
         }
@@ -217,6 +236,17 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
                     russ::robot_cmd::read_link_health(&domain, Duration::from_millis(link_ms))?;
                 print!("{}", russ::robot_cmd::format_link_health(&health));
             }
+            Ok(())
+        }
+        Cmd::Display {
+            config,
+            snapshot,
+            timeout_ms,
+        } => {
+            let (_, _, domain) = load(config)?;
+            let ipc = Ipc::open(&format!("russ-display-{}", std::process::id()), &domain)?;
+            let timeout = Duration::from_millis(timeout_ms);
+            println!("{}", russ::display_cmd::snapshot(&ipc, &snapshot, timeout)?);
             Ok(())
         }
         Cmd::Latency { config, listen_ms } => {

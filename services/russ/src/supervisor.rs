@@ -151,6 +151,34 @@ pub struct UpOptions {
     pub config_path: PathBuf,
     pub only: Option<Vec<String>>,
     pub domain: Domain,
+    /// Leave the operator display out.
+    pub headless: bool,
+}
+
+/// The service that needs a graphical session.
+pub const DISPLAY_SERVICE: &str = "display";
+
+/// Whether the operator display can open its window here; if not, why.
+pub fn graphical_session() -> Result<(), &'static str> {
+    if std::env::var_os("DISPLAY").is_some_and(|d| !d.is_empty()) {
+        Ok(())
+    } else if std::env::var_os("WAYLAND_DISPLAY").is_some_and(|d| !d.is_empty()) {
+        Err(
+            "a Wayland session without X11 (DISPLAY is not set; the display needs X11 for \
+             its window's position)",
+        )
+    } else {
+        Err("no graphical session (DISPLAY is not set)")
+    }
+}
+
+/// Why the operator display is left out of a system started with `headless`, if it is.
+pub fn display_left_out(headless: bool) -> Option<String> {
+    if headless {
+        Some("--headless".to_string())
+    } else {
+        graphical_session().err().map(str::to_string)
+    }
 }
 
 /// Where the binary of service `name` lives: beside the running `russ`.
@@ -212,12 +240,22 @@ impl Supervisor {
             }
         }
         let now = Instant::now();
+        let display_out = opts.only.is_none()
+            && config
+                .services
+                .get(DISPLAY_SERVICE)
+                .is_some_and(|s| s.enabled)
+            && display_left_out(opts.headless)
+                .inspect(|why| {
+                    eprintln!("russ up: {why}: the operator display is left out");
+                })
+                .is_some();
         let services: Vec<Supervised> = config
             .services
             .iter()
             .filter(|(name, spec)| match &opts.only {
                 Some(only) => only.contains(name),
-                None => spec.enabled,
+                None => spec.enabled && !(display_out && name.as_str() == DISPLAY_SERVICE),
             })
             .map(|(name, spec)| {
                 let (program, args) = match spec.command.split_first() {

@@ -11,10 +11,12 @@
 //! and then checks every value's range, collecting all problems; each names the file, the key,
 //! the value and what is allowed.
 
+mod display;
 mod grabber;
 mod recorder;
 mod schema;
 
+pub use display::*;
 pub use grabber::*;
 pub use recorder::*;
 pub use schema::*;

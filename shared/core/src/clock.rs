@@ -29,10 +29,13 @@ pub enum Stage {
     Estimator = 3,
     Segmenter = 4,
     Controller = 5,
+    /// The operator display: received is when it took the frame, done when the window showing
+    /// it was presented. Off the frame-to-command path; nothing waits for it.
+    Display = 6,
 }
 
 impl Stage {
-    pub const COUNT: usize = 6;
+    pub const COUNT: usize = 7;
     pub const ALL: [Stage; Stage::COUNT] = [
         Stage::Grabber,
         Stage::Gaze,
@@ -40,6 +43,7 @@ impl Stage {
         Stage::Estimator,
         Stage::Segmenter,
         Stage::Controller,
+        Stage::Display,
     ];
 
     pub fn name(self) -> &'static str {
@@ -50,6 +54,7 @@ impl Stage {
             Stage::Estimator => "estimator",
             Stage::Segmenter => "segmenter",
             Stage::Controller => "controller",
+            Stage::Display => "display",
         }
     }
 }

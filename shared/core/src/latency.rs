@@ -229,19 +229,12 @@ pub const NAME_LEN: usize = 32;
 
 /// Writes `name` into a fixed, zero-padded byte array (truncated at a char boundary).
 pub fn fixed_name(name: &str) -> [u8; NAME_LEN] {
-    let mut out = [0u8; NAME_LEN];
-    let mut end = name.len().min(NAME_LEN);
-    while !name.is_char_boundary(end) {
-        end -= 1;
-    }
-    out[..end].copy_from_slice(&name.as_bytes()[..end]);
-    out
+    crate::messages::fixed_text(name).0
 }
 
 /// Reads back a name written by [`fixed_name`]; invalid UTF-8 reads as `"?"`.
 pub fn name_str(bytes: &[u8; NAME_LEN]) -> &str {
-    let end = bytes.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
-    std::str::from_utf8(&bytes[..end]).unwrap_or("?")
+    crate::messages::text_of(bytes).unwrap_or("?")
 }
 
 /// One row of a latency table, all times in ns.

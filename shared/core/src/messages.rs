@@ -399,6 +399,128 @@ impl LinkHealth {
     pub const ROBOT: u8 = 2;
 }
 
+/// Where the operator display draws the B-mode image (`docs/ARCHITECTURE.md`, operator
+/// display): published by the display whenever it changes, and read by the gaze service, which
+/// maps the tracker's screen coordinates to image pixels with it. Pixel rectangles are
+/// `[left, top, width, height]`, monitor pixels, origin at the monitor's top-left corner.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::DisplayGeometry")]
+pub struct DisplayGeometry {
+    pub t_ns: u64,
+    /// Counts the layouts the display has published since it started (1 for the first).
+    pub revision: u64,
+    pub pid: u32,
+    /// The monitor the window is on: its size in pixels and in millimetres.
+    pub monitor_px: [u32; 2],
+    pub monitor_mm: [f32; 2],
+    /// The window's drawable area on the monitor.
+    pub window_px: [i32; 4],
+    /// The drawn image on the monitor; it may reach past the monitor's edges.
+    pub image_px: [f32; 4],
+    /// The pixel grid of the frames drawn there (`sizes.frame_width x frame_height`).
+    pub frame_px: [u32; 2],
+}
+
+impl DisplayGeometry {
+    /// Whether the layout is usable: a positive monitor, image and frame size, all finite.
+    pub fn is_usable(&self) -> bool {
+        self.monitor_px.iter().all(|&v| v > 0)
+            && self.frame_px.iter().all(|&v| v > 0)
+            && self.image_px.iter().all(|v| v.is_finite())
+            && self.image_px[2] > 0.0
+            && self.image_px[3] > 0.0
+    }
+
+    /// The same layout apart from the stamp, the revision and the publisher's pid.
+    pub fn same_layout(&self, other: &DisplayGeometry) -> bool {
+        let strip = |g: &DisplayGeometry| DisplayGeometry {
+            t_ns: 0,
+            revision: 0,
+            pid: 0,
+            ..*g
+        };
+        strip(self) == strip(other)
+    }
+}
+
+/// Longest file path a [`DisplayRequest`] carries, bytes.
+pub const DISPLAY_PATH_LEN: usize = 256;
+/// Longest text a [`DisplayReply`] carries, bytes.
+pub const DISPLAY_MESSAGE_LEN: usize = 160;
+
+/// A request to the operator display (`russ display --snapshot FILE`).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::DisplayRequest")]
+pub struct DisplayRequest {
+    pub t_ns: u64,
+    /// Chosen by the requester; the reply carries it back.
+    pub id: u64,
+    /// One of the associated constants.
+    pub kind: u8,
+    /// UTF-8, zero-padded: where to write the snapshot (an absolute path).
+    pub path: [u8; DISPLAY_PATH_LEN],
+}
+
+impl Default for DisplayRequest {
+    fn default() -> Self {
+        DisplayRequest {
+            t_ns: 0,
+            id: 0,
+            kind: 0,
+            path: [0; DISPLAY_PATH_LEN],
+        }
+    }
+}
+
+impl DisplayRequest {
+    /// Write what the window shows now as a PNG to `path`.
+    pub const SNAPSHOT: u8 = 1;
+}
+
+/// The display's answer to a [`DisplayRequest`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::DisplayReply")]
+pub struct DisplayReply {
+    pub t_ns: u64,
+    pub id: u64,
+    /// Non-zero when the request was carried out.
+    pub ok: u8,
+    /// UTF-8, zero-padded: what was written, or why not.
+    pub message: [u8; DISPLAY_MESSAGE_LEN],
+}
+
+impl Default for DisplayReply {
+    fn default() -> Self {
+        DisplayReply {
+            t_ns: 0,
+            id: 0,
+            ok: 0,
+            message: [0; DISPLAY_MESSAGE_LEN],
+        }
+    }
+}
+
+/// Copies `text` into a zero-padded byte field, cut at a char boundary; with whether it fit
+/// whole.
+pub fn fixed_text<const N: usize>(text: &str) -> ([u8; N], bool) {
+    let mut out = [0u8; N];
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&text.as_bytes()[..end]);
+    (out, end == text.len())
+}
+
+/// The text of a field written by [`fixed_text`]; invalid UTF-8 reads as `None`.
+pub fn text_of(bytes: &[u8]) -> Option<&str> {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    std::str::from_utf8(&bytes[..end]).ok()
+}
+
 /// Liveness of a service, published every few hundred ms to the supervisor.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]

@@ -4,7 +4,7 @@
 use crate::checks::{Rejection, SampleChecker};
 use crate::clock::{ClockAligner, ClockParams};
 use crate::datagram::{self, DatagramError, MAX_SAMPLES};
-use crate::mapping::{ScreenMapping, ScreenMappingParams};
+use crate::mapping::{ScreenMapping, ScreenMappingParams, TrackerScreenParams};
 use crate::sample::TrackerSample;
 use russ_core::validate::{Problems, Validate, key};
 
@@ -104,8 +104,10 @@ impl GazeIngestCounters {
 pub struct GazeIngestParams {
     /// Sample checks.
     pub checks: CheckParams,
-    /// Where the image is on the screen.
+    /// Where the image is on the screen while no operator display publishes its layout.
     pub screen: ScreenMappingParams,
+    /// The tracker's screen calibration, for the display's layout.
+    pub tracker: TrackerScreenParams,
     /// Tracker clock alignment.
     pub clock: ClockParams,
 }
@@ -137,6 +139,7 @@ impl Validate for GazeIngestParams {
     fn validate(&self, at: &str, problems: &mut Problems) {
         self.checks.validate(&key(at, "checks"), problems);
         self.screen.validate(&key(at, "screen"), problems);
+        self.tracker.validate(&key(at, "tracker"), problems);
         self.clock.validate(&key(at, "clock"), problems);
     }
 }
@@ -318,5 +321,10 @@ impl GazeIngest {
     /// The screen-to-pixel mapping in use.
     pub fn mapping(&self) -> &ScreenMapping {
         &self.mapping
+    }
+
+    /// Maps from now on with `mapping` (the operator display's new layout).
+    pub fn set_mapping(&mut self, mapping: ScreenMapping) {
+        self.mapping = mapping;
     }
 }

@@ -38,7 +38,7 @@ pub use datagram::{DatagramError, DatagramHeader, EncodeError, decode, encode};
 pub use ingest::{
     CheckParams, GazeIngest, GazeIngestCounters, GazeIngestParams, GazeParamsError, GazePoint,
 };
-pub use mapping::{ScreenMapping, ScreenMappingParams};
+pub use mapping::{LayoutError, ScreenMapping, ScreenMappingParams, TrackerScreenParams};
 pub use operator::{
     FrameGeometry, IntentionSwitch, OperatorModel, OperatorParams, OperatorTruth, SimulatedGaze,
     VisibleVessel,

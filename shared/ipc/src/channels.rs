@@ -45,8 +45,8 @@ const PER_FRAME: Capacity = Capacity {
     subscriber_borrowed: 4,
     publisher_loans: 2,
     max_publishers: 1,
-    max_subscribers: 8,
-    max_nodes: 16,
+    max_subscribers: 12,
+    max_nodes: 24,
 };
 
 /// Per-frame data the recorder keeps: as [`PER_FRAME`], with half a second of frames at 30 Hz
@@ -118,7 +118,7 @@ value_channel!(
         subscriber_borrowed: 2,
         publisher_loans: 2,
         max_publishers: 2,
-        max_subscribers: 4,
+        max_subscribers: 6,
         max_nodes: 16
     }
 );
@@ -134,8 +134,8 @@ value_channel!(
         subscriber_borrowed: 2,
         publisher_loans: 2,
         max_publishers: 1,
-        max_subscribers: 8,
-        max_nodes: 16
+        max_subscribers: 12,
+        max_nodes: 24
     }
 );
 value_channel!(
@@ -194,6 +194,52 @@ value_channel!(
         subscriber_borrowed: 2,
         publisher_loans: 2,
         max_publishers: 2,
+        max_subscribers: 8,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// Where the operator display draws the image; a new reader (a restarted gaze service) gets
+    /// the last layout.
+    DisplayGeometries,
+    "russ/display-geometry",
+    DisplayGeometry,
+    Capacity {
+        history: 1,
+        subscriber_buffer: 4,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 1,
+        max_subscribers: 4,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// Requests to the operator display (`russ display --snapshot`).
+    DisplayRequests,
+    "russ/display-request",
+    DisplayRequest,
+    Capacity {
+        history: 0,
+        subscriber_buffer: 4,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 4,
+        max_subscribers: 2,
+        max_nodes: 16
+    }
+);
+value_channel!(
+    /// The display's answers to requests.
+    DisplayReplies,
+    "russ/display-reply",
+    DisplayReply,
+    Capacity {
+        history: 0,
+        subscriber_buffer: 4,
+        subscriber_borrowed: 2,
+        publisher_loans: 2,
+        max_publishers: 1,
         max_subscribers: 4,
         max_nodes: 16
     }
@@ -224,7 +270,7 @@ value_channel!(
         subscriber_borrowed: 2,
         publisher_loans: 2,
         max_publishers: 16,
-        max_subscribers: 4,
+        max_subscribers: 8,
         max_nodes: 24
     }
 );

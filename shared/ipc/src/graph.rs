@@ -13,7 +13,7 @@
 use std::fmt::Write as _;
 
 /// The built-in services; each is the binary `russ-<name>`.
-pub const SERVICES: [&str; 8] = [
+pub const SERVICES: [&str; 9] = [
     "grabber",
     "gaze",
     "history",
@@ -22,6 +22,7 @@ pub const SERVICES: [&str; 8] = [
     "controller",
     "robot-sim",
     "recorder",
+    "display",
 ];
 
 /// How much a subscriber depends on a channel.
@@ -74,7 +75,12 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/frame",
         carries: "B-mode frame",
         publishers: &["grabber"],
-        subscribers: &[req("gaze"), req("segmenter"), opt("recorder")],
+        subscribers: &[
+            req("gaze"),
+            req("segmenter"),
+            opt("recorder"),
+            opt("display"),
+        ],
         many_publishers: false,
     },
     ChannelSpec {
@@ -88,14 +94,14 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/gaze-sample",
         carries: "gaze sample",
         publishers: &["gaze"],
-        subscribers: &[opt("recorder")],
+        subscribers: &[opt("recorder"), opt("display")],
         many_publishers: false,
     },
     ChannelSpec {
         name: "russ/gaze-heatmap",
         carries: "raw gaze heatmap of a frame",
         publishers: &["gaze"],
-        subscribers: &[req("history"), opt("recorder")],
+        subscribers: &[req("history"), opt("recorder"), opt("display")],
         many_publishers: false,
     },
     ChannelSpec {
@@ -109,7 +115,12 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/attention",
         carries: "attention map",
         publishers: &["estimator"],
-        subscribers: &[opt("segmenter"), opt("recorder"), opt("grabber")],
+        subscribers: &[
+            opt("segmenter"),
+            opt("recorder"),
+            opt("grabber"),
+            opt("display"),
+        ],
         many_publishers: false,
     },
     ChannelSpec {
@@ -124,13 +135,14 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("grabber"),
             opt("russ replay"),
             opt("russ demo"),
+            opt("display"),
         ],
         many_publishers: false,
     },
     ChannelSpec {
         name: "russ/scan-request",
         carries: "scan start/stop/resume",
-        publishers: &["russ scan", "russ bench"],
+        publishers: &["russ scan", "russ bench", "display"],
         subscribers: &[opt("controller")],
         many_publishers: true,
     },
@@ -145,6 +157,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("russ bench"),
             opt("russ experiment"),
             opt("recorder"),
+            opt("display"),
         ],
         many_publishers: false,
     },
@@ -171,8 +184,30 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("russ robot"),
             opt("russ bench"),
             opt("recorder"),
+            opt("display"),
         ],
         many_publishers: true,
+    },
+    ChannelSpec {
+        name: "russ/display-geometry",
+        carries: "where the display draws the image",
+        publishers: &["display"],
+        subscribers: &[opt("gaze"), opt("russ display")],
+        many_publishers: false,
+    },
+    ChannelSpec {
+        name: "russ/display-request",
+        carries: "snapshot request to the display",
+        publishers: &["russ display", "russ demo"],
+        subscribers: &[opt("display")],
+        many_publishers: true,
+    },
+    ChannelSpec {
+        name: "russ/display-reply",
+        carries: "the display's answer to a request",
+        publishers: &["display"],
+        subscribers: &[opt("russ display"), opt("russ demo")],
+        many_publishers: false,
     },
     ChannelSpec {
         name: "russ/heartbeat",
@@ -185,7 +220,12 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/latency",
         carries: "latency table",
         publishers: &SERVICES,
-        subscribers: &[opt("russ latency"), opt("russ bench"), opt("recorder")],
+        subscribers: &[
+            opt("russ latency"),
+            opt("russ bench"),
+            opt("recorder"),
+            opt("display"),
+        ],
         many_publishers: true,
     },
 ];

@@ -35,6 +35,8 @@ pub struct SystemConfig {
     pub robot: russ_robot::config::RobotSection,
     /// Where the recordings go.
     pub recorder: russ_config::RecorderSection,
+    /// The operator display's window and overlays.
+    pub display: russ_config::DisplaySection,
 }
 
 impl Validate for SystemConfig {
@@ -49,6 +51,7 @@ impl Validate for SystemConfig {
         self.models.validate(&key(at, "models"), p);
         self.robot.validate(&key(at, "robot"), p);
         self.recorder.validate(&key(at, "recorder"), p);
+        self.display.validate(&key(at, "display"), p);
         for (name, spec) in &self.services {
             let at_service = key(&key(at, "services"), name);
             if !SERVICES.contains(&name.as_str()) && spec.command.is_empty() {

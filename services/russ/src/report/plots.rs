@@ -126,9 +126,11 @@ fn latency(analysis: &Analysis) -> Result<Plot, PlotError> {
     let masks = &analysis.series.masks;
     let budget = analysis.summary.latency_ms.budget_ms;
     // A stage the masks' traces seldom carry (the estimator's chain, off the critical path)
-    // would draw a histogram of a handful of frames: it is left to the table.
-    let mut series: Vec<(String, Vec<f64>)> = Stage::ALL[..Stage::COUNT - 1]
+    // would draw a histogram of a handful of frames: it is left to the table. The controller and
+    // the display stamp their own copies of a trace, never a mask's.
+    let mut series: Vec<(String, Vec<f64>)> = Stage::ALL
         .iter()
+        .filter(|s| !matches!(s, Stage::Controller | Stage::Display))
         .map(|&s| {
             let v: Vec<f64> = masks
                 .iter()
