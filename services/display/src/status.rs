@@ -48,7 +48,8 @@ pub fn banner(inputs: &StatusInputs) -> Option<String> {
     if moving && session != SessionState::CommandingActive {
         return Some(format!("ROBOT HOLDS: FRI session {session:?}"));
     }
-    let following = matches!(phase, Some(ScanPhase::Contact | ScanPhase::Scan));
+    // Only the sweep follows the image; approach and contact run on the force alone.
+    let following = phase == Some(ScanPhase::Scan);
     if following && robot.gaze_silent != 0 {
         return Some(format!(
             "GAZE SILENT {:.1} s: ROBOT HOLDS",
@@ -182,5 +183,8 @@ mod tests {
         gone.robot.as_mut().unwrap().t_ns = now - 2_000_000_000;
         assert!(banner(&gone).unwrap().starts_with("NO ROBOT STATE"));
         assert_eq!(lines(&gone)[3].background, BANNER);
+        let mut contact = stale;
+        contact.robot.as_mut().unwrap().scan_state = ScanPhase::Contact.code();
+        assert_eq!(banner(&contact), None, "contact runs on the force alone");
     }
 }

@@ -458,7 +458,7 @@ fn run_mode(
     let states = ipc.value_subscriber::<channels::RobotStates>()?;
     let requests = ipc.value_publisher::<channels::ScanRequests>()?;
     let log = run_dir.join("russ-up.log");
-    let mut system = System::start(russ, &config_path, &domain, &log)?;
+    let mut system = System::start(russ, &config_path, &domain, &log, true)?;
 
     let mut tables: BTreeMap<(String, u32), LatencySnapshot> = BTreeMap::new();
     let mut ends: BTreeMap<u8, LinkHealth> = BTreeMap::new();

@@ -13,7 +13,7 @@
 
 use crate::experiment::{System, set_toml_key};
 use crate::report::analysis::followed_vessel;
-use crate::report::{TableII, TableIIRow};
+use crate::report::{DisplaySnapshot, Extras, TableII, TableIIRow};
 use indicatif::{ProgressBar, ProgressStyle};
 use russ_core::latency::name_str;
 use russ_core::messages::{RobotState, ScanRequest, SimTruthHeader, VesselMaskHeader};
@@ -55,6 +55,9 @@ pub struct DemoArgs {
     /// 127.0.0.1:8765; Foxglove: open connection).
     #[arg(long, num_args = 0..=1, default_missing_value = LIVE_ADDRESS)]
     pub live: Option<std::net::SocketAddr>,
+    /// Leave the operator display out (it is also left out without a graphical session).
+    #[arg(long)]
+    pub headless: bool,
     /// Give up on a scan that has not finished after this long, s.
     #[arg(long, default_value_t = 240.0)]
     pub max_seconds: f64,
@@ -195,10 +198,14 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
             seed,
             correction: !args.no_correction,
         };
-        let (recording, outcome) = scan(args, &base, &domain, kind, &out)?;
-        let report = crate::report::make(&recording, &out, None)?;
-        print_report(&recording, &report);
-        return outcome;
+        let scanned = scan(args, &base, &domain, kind, &out)?;
+        let extras = Extras {
+            display: &scanned.display,
+            ..Extras::default()
+        };
+        let report = crate::report::make(&scanned.recording, &out, extras)?;
+        print_report(&scanned.recording, &report);
+        return scanned.outcome;
     }
     let mut table = TableII::default();
     let mut first_corrected = None;
@@ -218,24 +225,32 @@ pub fn run(args: &DemoArgs) -> Result<(), crate::CliError> {
                 sweep + 1,
                 if correction { "with" } else { "without" }
             ));
-            let (recording, outcome) = scan(args, &base, &domain, kind, &dir)?;
-            let report = crate::report::make(&recording, &dir, None)?;
-            print_report(&recording, &report);
+            let scanned = scan(args, &base, &domain, kind, &dir)?;
+            let extras = Extras {
+                display: &scanned.display,
+                ..Extras::default()
+            };
+            let report = crate::report::make(&scanned.recording, &dir, extras)?;
+            print_report(&scanned.recording, &report);
             let dc = report.summary.confidence.dc_mm;
             if correction {
                 row.with_correction_mm = dc;
-                first_corrected.get_or_insert(recording);
+                first_corrected.get_or_insert((scanned.recording, scanned.display));
             } else {
                 row.without_correction_mm = dc;
             }
-            if let Err(e) = outcome {
+            if let Err(e) = scanned.outcome {
                 failed.get_or_insert(e);
             }
         }
         table.sweeps.push(row);
     }
-    let recording = first_corrected.expect("at least one sweep ran");
-    let report = crate::report::make(&recording, &out, Some(&table))?;
+    let (recording, display) = first_corrected.expect("at least one sweep ran");
+    let extras = Extras {
+        table_ii: Some(&table),
+        display: &display,
+    };
+    let report = crate::report::make(&recording, &out, extras)?;
     println!("{}", table.text());
     println!("  report with the table: {}", report.html.display());
     failed.map_or(Ok(()), Err)
@@ -248,15 +263,34 @@ fn print_report(recording: &Path, report: &crate::report::Report) {
     println!("  summary:   {}", report.summary_json.display());
 }
 
-/// Runs one scan with its report's recording in `out`: the recording's path, and whether the
-/// scan finished (a scan that did not finish still leaves its recording).
+/// What one scan left in its folder.
+struct Scanned {
+    recording: PathBuf,
+    /// The operator display's snapshot of each phase (none when the display was left out).
+    display: Vec<DisplaySnapshot>,
+    /// Whether the scan finished (a scan that did not finish still leaves its recording).
+    outcome: Result<(), crate::CliError>,
+}
+
+/// How long into each scan phase the display's snapshot of it is taken: in the sweep, once
+/// the vessel is followed; in the short phases, soon after they begin.
+fn snapshot_delay(phase: ScanPhase) -> Option<Duration> {
+    match phase {
+        ScanPhase::Approach | ScanPhase::Contact => Some(Duration::from_millis(300)),
+        ScanPhase::Scan => Some(Duration::from_secs(6)),
+        ScanPhase::Retract => Some(Duration::from_millis(100)),
+        ScanPhase::Idle | ScanPhase::Done => None,
+    }
+}
+
+/// Runs one scan with its report's recording in `out`.
 fn scan(
     args: &DemoArgs,
     base: &SystemConfig,
     domain: &Domain,
     kind: ScanKind,
     out: &Path,
-) -> Result<(PathBuf, Result<(), crate::CliError>), crate::CliError> {
+) -> Result<Scanned, crate::CliError> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let config = demo_config(args, base, &kind, out)?;
     let russ = std::env::current_exe().map_err(|e| format!("the russ binary: {e}"))?;
@@ -269,8 +303,17 @@ fn scan(
         if kind.correction { "on" } else { "off" },
         log.display()
     );
+    let display_wanted = base
+        .services
+        .get(crate::supervisor::DISPLAY_SERVICE)
+        .is_some_and(|s| s.enabled);
+    let left_out = crate::supervisor::display_left_out(args.headless).filter(|_| display_wanted);
+    if let Some(why) = &left_out {
+        println!("russ demo: {why}: the operator display is left out");
+    }
+    let display_on = display_wanted && left_out.is_none();
     let started = Instant::now();
-    let mut system = System::start(&russ, &config, domain.name(), &log)?;
+    let mut system = System::start(&russ, &config, domain.name(), &log, !display_on)?;
     let ipc = Ipc::open(&format!("russ-demo-{}", std::process::id()), domain)?;
     let states = ipc.value_subscriber::<channels::RobotStates>()?;
     let latency = ipc.value_subscriber::<channels::Latency>()?;
@@ -289,6 +332,9 @@ fn scan(
     let mut seen = Seen::default();
     let deadline = started + Duration::from_secs_f64(args.max_seconds);
     let mut start_sent_at: Option<Instant> = None;
+    let mut phase_began: Option<(ScanPhase, Instant)> = None;
+    let mut display = Vec::new();
+    let mut display_problems = Vec::new();
     let outcome = loop {
         if let Some(status) = system.exited() {
             break Err(format!(
@@ -340,6 +386,27 @@ fn scan(
         if phase == Some(ScanPhase::Scan) && seen.scan_started.is_none() {
             seen.scan_started = Some(Instant::now());
         }
+        if display_on && let Some(phase) = phase {
+            if phase_began.is_none_or(|(p, _)| p != phase) {
+                phase_began = Some((phase, Instant::now()));
+            }
+            let taken = display
+                .iter()
+                .any(|s: &DisplaySnapshot| s.phase == phase.name());
+            if let (false, Some(delay), Some((_, began))) =
+                (taken, snapshot_delay(phase), phase_began)
+                && began.elapsed() >= delay
+            {
+                let png = out.join(format!("display-{}.png", phase.name()));
+                match crate::display_cmd::snapshot(&ipc, &png, Duration::from_secs(2)) {
+                    Ok(_) => display.push(DisplaySnapshot {
+                        phase: phase.name().to_string(),
+                        png,
+                    }),
+                    Err(e) => display_problems.push(format!("{}: {e}", phase.name())),
+                }
+            }
+        }
         bar.set_position((state.scanned_m * 1e3).round().max(0.0) as u64);
         bar.set_message(progress_line(&state, &seen));
         if phase == Some(ScanPhase::Done) {
@@ -353,9 +420,16 @@ fn scan(
     drop((states, latency, masks, truths, requests, ipc));
     system.stop();
     println!("{}", headline(&seen, started, length_mm, outcome.is_ok()));
+    for problem in &display_problems {
+        println!("russ demo: no display snapshot of phase {problem}");
+    }
     let recording = newest_recording(out)
         .ok_or_else(|| format!("no recording in {}; see {}", out.display(), log.display()))?;
-    Ok((recording, outcome.map_err(Into::into)))
+    Ok(Scanned {
+        recording,
+        display,
+        outcome: outcome.map_err(Into::into),
+    })
 }
 
 fn progress_line(state: &RobotState, seen: &Seen) -> String {

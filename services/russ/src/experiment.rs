@@ -330,11 +330,13 @@ pub(crate) struct System {
 }
 
 impl System {
+    /// `russ up` on `config`; `headless` leaves the operator display out.
     pub(crate) fn start(
         russ: &Path,
         config: &Path,
         domain: &str,
         log: &Path,
+        headless: bool,
     ) -> Result<Self, ExperimentError> {
         let log_file = std::fs::File::create(log).map_err(io_error(log.display().to_string()))?;
         let log_err = log_file
@@ -344,6 +346,7 @@ impl System {
             .arg("up")
             .arg("--config")
             .arg(config)
+            .args(headless.then_some("--headless"))
             .env("RUSS_DOMAIN", domain)
             .stdin(Stdio::null())
             .stdout(log_file)
@@ -477,7 +480,13 @@ fn run_once(
         domain: domain.clone(),
         detail: e.to_string(),
     };
-    let mut system = System::start(russ, &config_path, &domain, &run_dir.join("russ-up.log"))?;
+    let mut system = System::start(
+        russ,
+        &config_path,
+        &domain,
+        &run_dir.join("russ-up.log"),
+        true,
+    )?;
     let ipc = Ipc::open(
         &format!("russ-experiment-{}", std::process::id()),
         &ipc_domain,

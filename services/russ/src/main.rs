@@ -172,7 +172,7 @@ fn run(cli: Cli) -> Result<(), russ::CliError> {
                 let stem = recording.file_stem().unwrap_or_default().to_string_lossy();
                 recording.with_file_name(format!("{stem}-report"))
             });
-            let report = russ::report::make(&recording, &out, None)?;
+            let report = russ::report::make(&recording, &out, russ::report::Extras::default())?;
             println!("{}", russ::report::summary_lines(&report.summary));
             println!("report: {}", report.html.display());
             println!("summary: {}", report.summary_json.display());

@@ -178,7 +178,13 @@ pub fn run(args: &ReplayArgs) -> Result<Replayed, crate::CliError> {
         out.join("system.log").display()
     );
     let russ = std::env::current_exe().map_err(|e| format!("the russ binary: {e}"))?;
-    let mut system = System::start(&russ, &config_path, domain.name(), &out.join("system.log"))?;
+    let mut system = System::start(
+        &russ,
+        &config_path,
+        domain.name(),
+        &out.join("system.log"),
+        true,
+    )?;
     let ipc = Ipc::open(&format!("russ-replay-{}", std::process::id()), &domain)?;
     let seg = config.sizes.segmenter_size;
     let masks = ipc.subscriber::<channels::Masks>(Shape::image(seg, seg))?;

@@ -184,7 +184,6 @@ pub const CHANNELS: &[ChannelSpec] = &[
             opt("russ robot"),
             opt("russ bench"),
             opt("recorder"),
-            opt("display"),
         ],
         many_publishers: true,
     },

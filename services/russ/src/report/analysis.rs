@@ -61,6 +61,9 @@ pub struct LatencyFigures {
     /// estimator's chain is off the critical path, so the masks' own traces seldom carry it).
     pub stages: BTreeMap<String, Spread>,
     pub budget_ms: f64,
+    /// Capture to the operator display's present, from the display's table; `null` when the
+    /// system ran without one.
+    pub capture_to_display: Option<Spread>,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -487,7 +490,10 @@ pub fn analyse(recording: &Recording) -> Analysis {
     let budget_ms = e2e.map_or(recording.config.system.budget_ms, |r| {
         r.budget_ns as f64 * 1e-6
     });
+    let capture_to_display =
+        newest_row(recording, "display", "capture->display").map(|r| spread_ms(Some(r), 1e-6));
     let latency = LatencyFigures {
+        capture_to_display,
         e2e: e2e.map_or(EndToEnd::default(), |r| EndToEnd {
             p50: r.p50_ns as f64 * 1e-6,
             p99: r.p99_ns as f64 * 1e-6,

@@ -7,6 +7,7 @@ pub mod plots;
 pub mod recording;
 
 pub use analysis::{Analysis, Summary, TableII, TableIIRow};
+use base64::Engine as _;
 use plots::Plot;
 pub use recording::{ReadError, Recording};
 use std::fmt::Write as _;
@@ -42,15 +43,38 @@ fn write(path: PathBuf, contents: &[u8]) -> Result<PathBuf, ReportError> {
     Ok(path)
 }
 
-/// Reads `recording` and writes its report into `out`, with Table II when given.
-pub fn make(
-    recording: &Path,
-    out: &Path,
-    table_ii: Option<&TableII>,
-) -> Result<Report, ReportError> {
+/// What a report shows besides its recording (`russ demo` makes both).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Extras<'a> {
+    /// The paper's Table II, of `--compare-no-correction`.
+    pub table_ii: Option<&'a TableII>,
+    /// Snapshots of the operator display, in scan order.
+    pub display: &'a [DisplaySnapshot],
+}
+
+/// A PNG of what the operator display showed in one scan phase.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisplaySnapshot {
+    pub phase: String,
+    pub png: PathBuf,
+}
+
+/// Reads `recording` and writes its report into `out`, with `extras`.
+pub fn make(recording: &Path, out: &Path, extras: Extras) -> Result<Report, ReportError> {
     let recording = Recording::read(recording)?;
     let mut analysis = analysis::analyse(&recording);
-    analysis.summary.table_ii = table_ii.cloned();
+    analysis.summary.table_ii = extras.table_ii.cloned();
+    let mut snapshots = Vec::new();
+    for shot in extras.display {
+        let bytes = std::fs::read(&shot.png).map_err(|source| ReportError::Write {
+            path: shot.png.clone(),
+            source,
+        })?;
+        snapshots.push((
+            shot.phase.as_str(),
+            base64::engine::general_purpose::STANDARD.encode(bytes),
+        ));
+    }
     std::fs::create_dir_all(out).map_err(|source| ReportError::Write {
         path: out.to_path_buf(),
         source,
@@ -67,7 +91,7 @@ pub fn make(
     let summary_json = write(out.join("summary.json"), json.as_bytes())?;
     let html = write(
         out.join("report.html"),
-        html(&recording, &analysis, &plots).as_bytes(),
+        html(&recording, &analysis, &plots, &snapshots).as_bytes(),
     )?;
     Ok(Report {
         html,
@@ -89,6 +113,12 @@ pub fn summary_lines(s: &Summary) -> String {
     let lateral = t.lateral_error_mm.map_or("n/a".into(), |e| {
         format!("mean {:.2} mm, p95 {:.2} mm", e.mean, e.p95)
     });
+    let display = s.latency_ms.capture_to_display.map_or(String::new(), |d| {
+        format!(
+            "\ndisplay: capture->display p50 {:.1} ms, p99 {:.1} ms",
+            d.p50, d.p99
+        )
+    });
     format!(
         "scan: {} mm in {:.1} s ({})\n\
          end-to-end: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; {} of {} over the {} ms budget\n\
@@ -96,7 +126,7 @@ pub fn summary_lines(s: &Summary) -> String {
          tracking: lateral error {lateral}; switch delay {}; {} false switches\n\
          confidence |d_c|: mean {:.2} mm, std {:.2} mm\n\
          reconstruction: mean error {}, coverage {}\n\
-         frames missing from the recording: {}; service restarts: {}",
+         frames missing from the recording: {}; service restarts: {}{display}",
         s.scan.length_mm.round(),
         s.scan.duration_s,
         if s.scan.completed {
@@ -133,7 +163,13 @@ fn escape(text: &str) -> String {
         .replace('>', "&gt;")
 }
 
-fn html(recording: &Recording, analysis: &Analysis, plots: &[Plot]) -> String {
+/// The page; `snapshots` are the display's, `(phase, PNG as base64)`.
+fn html(
+    recording: &Recording,
+    analysis: &Analysis,
+    plots: &[Plot],
+    snapshots: &[(&str, String)],
+) -> String {
     let s = &analysis.summary;
     let mut page = String::new();
     let _ = write!(
@@ -180,6 +216,23 @@ fn html(recording: &Recording, analysis: &Analysis, plots: &[Plot]) -> String {
         }
         page.push_str("</table>\n");
     }
+    if !snapshots.is_empty() {
+        page.push_str(
+            "<h2 id=\"display\">Operator display</h2>\n<p>What the operator's screen showed in \
+             each phase of the scan (<code>russ display --snapshot</code>): the B-mode image, \
+             the raw gaze heatmap in red, the followed vessel's contour in green, the newest \
+             gaze point as a yellow cross, and the status strip.</p>\n",
+        );
+        for (phase, png) in snapshots {
+            let _ = writeln!(
+                page,
+                "<figure><figcaption>{}</figcaption><img alt=\"the display during {}\" \
+                 style=\"max-width:100%\" src=\"data:image/png;base64,{png}\"></figure>",
+                escape(phase),
+                escape(phase)
+            );
+        }
+    }
     page.push_str("<h2>Figures</h2>\n<ul>");
     for plot in plots {
         let _ = write!(
@@ -203,4 +256,27 @@ fn html(recording: &Recording, analysis: &Analysis, plots: &[Plot]) -> String {
         escape(&recording.config_toml)
     );
     page
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_display_snapshot_is_embedded_in_the_page_under_its_phase() {
+        let recording = Recording::empty(Path::new("empty.mcap"));
+        let analysis = analysis::analyse(&recording);
+        let shots = [
+            ("contact", "QUJD".to_string()),
+            ("scan", "REVG".to_string()),
+        ];
+        let page = html(&recording, &analysis, &[], &shots);
+        assert!(page.contains("id=\"display\""));
+        for (phase, png) in &shots {
+            assert!(page.contains(&format!("<figcaption>{phase}</figcaption>")));
+            assert!(page.contains(&format!("src=\"data:image/png;base64,{png}\"")));
+        }
+        let without = html(&recording, &analysis, &[], &[]);
+        assert!(!without.contains("id=\"display\""));
+    }
 }

@@ -52,8 +52,9 @@ pub struct Recording {
 }
 
 impl Recording {
-    pub fn read(path: &Path) -> Result<Recording, ReadError> {
-        let mut recording = Recording {
+    /// A recording of `path` with nothing in it yet.
+    pub fn empty(path: &Path) -> Recording {
+        Recording {
             path: path.to_path_buf(),
             config: SystemConfig::default(),
             config_toml: String::new(),
@@ -66,7 +67,11 @@ impl Recording {
             latency: Vec::new(),
             link_health: Vec::new(),
             events: Vec::new(),
-        };
+        }
+    }
+
+    pub fn read(path: &Path) -> Result<Recording, ReadError> {
+        let mut recording = Recording::empty(path);
         recording.config_toml = read_messages(path, |m| {
             let stats = recording
                 .topics
