@@ -92,8 +92,9 @@ pub struct HeuristicParams {
     /// this factor (hysteresis), ratio. Default 1.5.
     pub switch_ratio: f64,
     /// ... and does so in this many windows (frames) in a row: a glance wins a window only
-    /// while it fills enough of the dwell window, a deliberate switch keeps winning. Default 8
-    /// (0.27 s at 30 fps; with the defaults a glance up to 0.63 s never moves the target).
+    /// while it fills enough of the dwell window, a deliberate switch keeps winning. Default 16
+    /// (0.53 s at 30 fps): in the closed loop 8 still let glances of 0.3-0.4 s switch the
+    /// target for a few frames, 16 none on the demo's seeds (`models/README.md`).
     pub switch_confirm_windows: u32,
     /// Smallest share of the dwell window's gaze mass a candidate needs to become the target,
     /// fraction in [0, 1]. Default 0.2.
@@ -116,7 +117,7 @@ impl Default for HeuristicParams {
         HeuristicParams {
             dwell_frames: 20,
             switch_ratio: 1.5,
-            switch_confirm_windows: 8,
+            switch_confirm_windows: 16,
             min_dwell_fraction: 0.2,
             capture_margin_px: 4,
             track_radius_px: 6.0,

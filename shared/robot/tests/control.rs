@@ -199,6 +199,38 @@ fn centring_and_confidence_correction_move_the_probe_the_right_way() {
 }
 
 #[test]
+fn contact_centres_the_target_while_the_force_ramps_without_advancing_or_turning() {
+    let mut sim = Loop::new(test_params(), 1000.0);
+    sim.controller.start();
+    sim.run_until(ScanPhase::Contact, 500, None);
+    let start = sim.tip();
+    // Target 5 mm to +x in the image (and a confidence offset, which contact leaves alone).
+    for _ in 0..50 {
+        sim.cycle(Some((5_000_000, 0.005, 0.01)));
+        assert_eq!(sim.controller.phase(), ScanPhase::Contact);
+    }
+    let end = sim.tip();
+    let moved_in_probe =
+        start.rotation.inverse() * (end.translation.vector - start.translation.vector);
+    assert!(moved_in_probe.x > 5e-4, "v_x = k_x e_x: {moved_in_probe}");
+    assert!(
+        moved_in_probe.y.abs() < 1e-5,
+        "advanced in contact: {moved_in_probe}"
+    );
+    assert_eq!(sim.controller.scanned_m(), 0.0);
+    let turn = (start.rotation.inverse() * end.rotation).scaled_axis();
+    assert!(turn.norm() < 1e-6, "turned in contact: {turn}");
+    // Without vision, contact only presses.
+    let before = sim.tip();
+    for _ in 0..20 {
+        sim.cycle(None);
+    }
+    let moved =
+        before.rotation.inverse() * (sim.tip().translation.vector - before.translation.vector);
+    assert!(moved.x.abs() < 1e-6 && moved.y.abs() < 1e-6, "{moved}");
+}
+
+#[test]
 fn stale_or_missing_vision_holds_x_y_and_rotation_but_keeps_force() {
     let mut sim = Loop::new(test_params(), 1000.0);
     sim.controller.start();

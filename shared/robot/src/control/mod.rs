@@ -368,6 +368,15 @@ impl Controller {
         speed.clamp(-p.max_force_speed_m_s, p.max_force_speed_m_s)
     }
 
+    /// The centring law's speed along probe x, m/s. Image columns run along probe +x, so a
+    /// target at +x is reached by moving the probe toward +x: `v_x = +k_x e_x` (the opposite
+    /// sign drives the vessel out of the image).
+    fn lateral_speed(&self, vision: &VisionInput) -> f64 {
+        let p = &self.params;
+        (p.k_x_per_s * vision.lateral_error_m)
+            .clamp(-p.max_lateral_speed_m_s, p.max_lateral_speed_m_s)
+    }
+
     /// The probe twist of this cycle; advances the scan phase.
     fn phase_twist(&mut self, vision: Option<&VisionInput>) -> ProbeTwist {
         let p = &self.params;
@@ -386,6 +395,11 @@ impl Controller {
                 self.setpoint_n =
                     (self.setpoint_n + p.force_ramp_n_per_s * dt).min(p.force_setpoint_n);
                 twist.linear.z = self.force_speed(self.setpoint_n);
+                // In contact the image shows the vessel: centre it while the force ramps, so
+                // the sweep starts on it instead of spending its first seconds getting there.
+                if let Some(v) = vision {
+                    twist.linear.x = self.lateral_speed(v);
+                }
                 let settled =
                     (self.contact_force_n - p.force_setpoint_n).abs() <= p.force_settle_tolerance_n;
                 if self.setpoint_n >= p.force_setpoint_n && settled {
@@ -397,12 +411,7 @@ impl Controller {
                 twist.linear.z = self.force_speed(p.force_setpoint_n);
                 match vision {
                     Some(v) => {
-                        // Image columns run along probe +x, so a target at +x is reached by
-                        // moving the probe toward +x: `v_x = +k_x e_x` (the opposite sign
-                        // drives the vessel out of the image).
-                        let lateral = p.k_x_per_s * v.lateral_error_m;
-                        twist.linear.x =
-                            lateral.clamp(-p.max_lateral_speed_m_s, p.max_lateral_speed_m_s);
+                        twist.linear.x = self.lateral_speed(v);
                         let theta_c = (v.confidence_offset_m / p.confidence_radius_m).atan();
                         twist.rate_about_y = (p.k_theta_per_s * theta_c)
                             .clamp(-p.max_angular_speed_rad_s, p.max_angular_speed_rad_s);
