@@ -7,7 +7,9 @@
 //! followed vessel's contour is pure green. Both are compared with the heatmap and mask of the
 //! frame numbers the snapshot names, placed by the published layout.
 
-use russ_core::messages::{DisplayGeometry, GazeHeatmapHeader, RobotState, VesselMaskHeader};
+use russ_core::messages::{
+    DisplayGeometry, GazeHeatmapHeader, RobotState, ScanRequest, VesselMaskHeader,
+};
 use russ_core::monotonic_ns;
 use russ_gaze::{TrackerSample, datagram};
 use russ_ipc::{Domain, Ipc, Shape, ValueSubscriber, channels};
@@ -377,7 +379,8 @@ impl Tracker {
 }
 
 #[test]
-fn moving_or_resizing_the_window_republishes_its_layout_and_gaze_on_a_pixel_maps_back_to_it() {
+fn moving_or_resizing_the_window_republishes_its_layout_gaze_on_a_pixel_maps_back_to_it_and_keys_request_scans()
+ {
     let x = XServer::start();
     let domain = unique_domain("displaymap");
     let dir = tempfile::tempdir().unwrap();
@@ -468,7 +471,26 @@ fn moving_or_resizing_the_window_republishes_its_layout_and_gaze_on_a_pixel_maps
     });
     assert!(resized.image_px[2] < first.image_px[2], "{resized:?}");
     round_trip(&resized, [12.5, 240.5]);
-    println!("gaze mapping round trip: worst {worst:.4} px");
+    println!("gaze mapping round trip: worst {worst:.6} px");
+
+    // The operator's keys: S asks the controller to start the scan, X to stop it.
+    let requests = ipc.value_subscriber::<channels::ScanRequests>().unwrap();
+    x.xdotool(&["windowfocus", "--sync", &id]);
+    for (key, kind) in [("s", ScanRequest::START), ("x", ScanRequest::STOP)] {
+        let deadline = Instant::now() + wait;
+        let sent = loop {
+            // Held for a while, as a finger does: the window reads the keys' state each time it
+            // handles its events, so a press and release in between would go unseen.
+            x.xdotool(&["keydown", key]);
+            std::thread::sleep(Duration::from_millis(100));
+            x.xdotool(&["keyup", key]);
+            if let Some(request) = requests.receive_latest().unwrap() {
+                break request;
+            }
+            assert!(Instant::now() < deadline, "no scan request for key {key}");
+        };
+        assert_eq!(sent.kind, kind, "key {key}");
+    }
     Domain::new(&domain).unwrap().remove_leftover_files();
 }
 
