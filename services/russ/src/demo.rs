@@ -295,14 +295,6 @@ fn scan(
     let config = demo_config(args, base, &kind, out)?;
     let russ = std::env::current_exe().map_err(|e| format!("the russ binary: {e}"))?;
     let log = out.join("system.log");
-    println!(
-        "russ demo: starting the system on {} (operator seed {}, orientation correction {}; \
-         log: {})",
-        args.config.display(),
-        kind.seed,
-        if kind.correction { "on" } else { "off" },
-        log.display()
-    );
     let display_wanted = base
         .services
         .get(crate::supervisor::DISPLAY_SERVICE)
@@ -311,6 +303,14 @@ fn scan(
     if let Some(why) = &left_out {
         println!("russ demo: {why}: the operator display is left out");
     }
+    println!(
+        "russ demo: starting the system on {} (operator seed {}, orientation correction {}; \
+         log: {})",
+        args.config.display(),
+        kind.seed,
+        if kind.correction { "on" } else { "off" },
+        log.display()
+    );
     let display_on = display_wanted && left_out.is_none();
     let started = Instant::now();
     let mut system = System::start(&russ, &config, domain.name(), &log, !display_on)?;
