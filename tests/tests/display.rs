@@ -595,3 +595,27 @@ fn killing_the_display_leaves_every_other_service_and_the_scan_running() {
     assert_eq!(again.revision, 1);
     Domain::new(&domain).unwrap().remove_leftover_files();
 }
+
+#[test]
+fn a_snapshot_with_no_display_running_fails_saying_so() {
+    let domain = unique_domain("nodisplay");
+    let dir = tempfile::tempdir().unwrap();
+    let config = sim_config(dir.path(), &domain, &[]);
+    let out = Command::new(bin("russ"))
+        .args(["display", "--config"])
+        .arg(&config)
+        .arg("--snapshot")
+        .arg(dir.path().join("shot.png"))
+        .args(["--timeout-ms", "300"])
+        .env_remove("RUSS_DOMAIN")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("no operator display is running"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("shot.png").exists());
+    Domain::new(&domain).unwrap().remove_leftover_files();
+}
