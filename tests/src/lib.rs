@@ -140,6 +140,25 @@ impl Drop for Peer {
     }
 }
 
+/// Each service's entry of a `russ up` status file (`<run_dir>/<domain>/status.json`), by name;
+/// empty while the file is missing or half written.
+pub fn supervisor_status(
+    path: &std::path::Path,
+) -> std::collections::BTreeMap<String, serde_json::Value> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Default::default();
+    };
+    let Ok(json) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Default::default();
+    };
+    json["services"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|s| (s["name"].as_str().unwrap_or("").to_string(), s.clone()))
+        .collect()
+}
+
 /// A free loopback UDP port (released again; the test binds it a moment later).
 pub fn free_udp_port() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")

@@ -13,8 +13,10 @@ use russ_core::messages::{
 use russ_core::monotonic_ns;
 use russ_gaze::{TrackerSample, datagram};
 use russ_ipc::{Domain, Ipc, Shape, ValueSubscriber, channels};
-use russ_tests::{Peer, XServer, bin, display_on, free_udp_port, sim_config, unique_domain};
-use serde_json::Value;
+use russ_tests::{
+    Peer, XServer, bin, display_on, free_udp_port, sim_config, supervisor_status as status,
+    unique_domain,
+};
 use std::collections::{BTreeMap, VecDeque};
 use std::net::UdpSocket;
 use std::path::Path;
@@ -492,17 +494,6 @@ fn moving_or_resizing_the_window_republishes_its_layout_gaze_on_a_pixel_maps_bac
         assert_eq!(sent.kind, kind, "key {key}");
     }
     Domain::new(&domain).unwrap().remove_leftover_files();
-}
-
-fn status(path: &Path) -> BTreeMap<String, Value> {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let json: Value = serde_json::from_str(&text).unwrap_or(Value::Null);
-    json["services"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(|s| (s["name"].as_str().unwrap_or("").to_string(), s.clone()))
-        .collect()
 }
 
 fn running_pids(path: &Path) -> BTreeMap<String, u32> {

@@ -17,7 +17,7 @@ fn victims() -> impl Iterator<Item = &'static str> {
 use russ_ipc::{Domain, Ipc, ValueSubscriber, channels};
 use russ_robot::control::ScanPhase;
 use russ_robot::kinematics::JOINT_VELOCITY_LIMITS_RAD_S;
-use russ_tests::{Peer, bin, pid_alive, sim_config, unique_domain};
+use russ_tests::{Peer, bin, pid_alive, sim_config, supervisor_status as status, unique_domain};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -27,21 +27,6 @@ use std::time::{Duration, Instant};
 /// `config/sim.toml` with this run's domain, run folder and ports, and the scan autostarted.
 fn config(dir: &Path, domain: &str) -> PathBuf {
     sim_config(dir, domain, &[("autostart_scan", "true")])
-}
-
-fn status(path: &Path) -> BTreeMap<String, Value> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return BTreeMap::new();
-    };
-    let Ok(json) = serde_json::from_str::<Value>(&text) else {
-        return BTreeMap::new();
-    };
-    json["services"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(|s| (s["name"].as_str().unwrap_or("").to_string(), s.clone()))
-        .collect()
 }
 
 /// Running, with a pid and a recent heartbeat.
