@@ -82,6 +82,12 @@ pub struct Painter {
     /// The picture at the frame's resolution, as floats and as 0RGB.
     composed: Vec<[f32; 3]>,
     composed_rgb: Vec<u32>,
+    /// Per image column and row, the source pixel (frame, then mask) under it; per frame
+    /// column and row, the map samples around it. Kept to be refilled, not reallocated.
+    columns: Vec<u32>,
+    rows: Vec<u32>,
+    map_columns: Vec<(usize, usize, f32)>,
+    map_rows: Vec<(usize, usize, f32)>,
 }
 
 impl Default for Painter {
@@ -98,6 +104,10 @@ impl Painter {
             labeler: None,
             composed: Vec::new(),
             composed_rgb: Vec::new(),
+            columns: Vec::new(),
+            rows: Vec::new(),
+            map_columns: Vec::new(),
+            map_rows: Vec::new(),
         }
     }
 
@@ -143,11 +153,11 @@ impl Painter {
             .extend(frame.pixels.iter().map(|&g| f32::from(g)).map(|g| [g; 3]));
         for (map, colour) in [(heatmap, HEATMAP_RGB), (attention, ATTENTION_RGB)] {
             let Some(map) = map else { continue };
-            let columns = bilinear_taps(fw, map.side);
-            let rows = bilinear_taps(fh, map.side);
+            bilinear_taps(&mut self.map_columns, fw, map.side);
+            bilinear_taps(&mut self.map_rows, fh, map.side);
             let side = map.side as usize;
-            for (y, &(y0, y1, ay)) in rows.iter().enumerate() {
-                for (x, &(x0, x1, ax)) in columns.iter().enumerate() {
+            for (y, &(y0, y1, ay)) in self.map_rows.iter().enumerate() {
+                for (x, &(x0, x1, ax)) in self.map_columns.iter().enumerate() {
                     let v = |xx: usize, yy: usize| map.values[yy * side + xx];
                     let value = (v(x0, y0) * (1.0 - ax) + v(x1, y0) * ax) * (1.0 - ay)
                         + (v(x0, y1) * (1.0 - ax) + v(x1, y1) * ax) * ay;
@@ -169,13 +179,13 @@ impl Painter {
                 .iter()
                 .map(|px| rgb(px.map(|v| v.round().clamp(0.0, 255.0) as u8))),
         );
-        let column = nearest_taps(iw, fw);
-        let row = nearest_taps(ih, fh);
-        for (y, &src_row) in row.iter().enumerate() {
+        nearest_taps(&mut self.columns, iw, fw);
+        nearest_taps(&mut self.rows, ih, fh);
+        for (y, &src_row) in self.rows.iter().enumerate() {
             let out_row = ((top + y as u32) * width + left) as usize;
             let src = &self.composed_rgb[src_row as usize * fw as usize..][..fw as usize];
             let out = &mut self.buffer[out_row..out_row + iw as usize];
-            for (o, &c) in out.iter_mut().zip(&column) {
+            for (o, &c) in out.iter_mut().zip(&self.columns) {
                 *o = src[c as usize];
             }
         }
@@ -221,8 +231,9 @@ impl Painter {
             .map(|c| c.label);
         let labels = labeler.labels();
         let [left, top, iw, ih] = image;
-        let column = nearest_taps(iw, mw);
-        let row = nearest_taps(ih, mh);
+        nearest_taps(&mut self.columns, iw, mw);
+        nearest_taps(&mut self.rows, ih, mh);
+        let (column, row) = (&self.columns, &self.rows);
         let label_at = |x: i64, y: i64| -> u32 {
             if x < 0 || y < 0 || x >= i64::from(iw) || y >= i64::from(ih) {
                 0
@@ -302,28 +313,26 @@ impl Painter {
     }
 }
 
-/// For each of `out` pixels spanning the same extent as `size` source pixels: the source
-/// pixel under its centre.
-fn nearest_taps(out: u32, size: u32) -> Vec<u32> {
-    (0..out)
-        .map(|i| {
-            let at = (f64::from(i) + 0.5) * f64::from(size) / f64::from(out);
-            (at as u32).min(size - 1)
-        })
-        .collect()
+/// Into `taps`, for each of `out` pixels spanning the same extent as `size` source pixels: the
+/// source pixel under its centre. Reuses the buffer: no allocation once it is large enough.
+fn nearest_taps(taps: &mut Vec<u32>, out: u32, size: u32) {
+    taps.clear();
+    taps.extend((0..out).map(|i| {
+        let at = (f64::from(i) + 0.5) * f64::from(size) / f64::from(out);
+        (at as u32).min(size - 1)
+    }));
 }
 
-/// For each of `size` pixels spanning the same extent as a `side`-sample map: the two map
-/// samples around its centre and the weight of the second (edges clamped).
-fn bilinear_taps(size: u32, side: u32) -> Vec<(usize, usize, f32)> {
+/// Into `taps`, for each of `size` pixels spanning the same extent as a `side`-sample map: the
+/// two map samples around its centre and the weight of the second (edges clamped).
+fn bilinear_taps(taps: &mut Vec<(usize, usize, f32)>, size: u32, side: u32) {
     let last = (side - 1) as f32;
-    (0..size)
-        .map(|i| {
-            let at = ((i as f32 + 0.5) * side as f32 / size as f32 - 0.5).clamp(0.0, last);
-            let lo = at as usize;
-            (lo, (lo + 1).min(side as usize - 1), at - lo as f32)
-        })
-        .collect()
+    taps.clear();
+    taps.extend((0..size).map(|i| {
+        let at = ((i as f32 + 0.5) * side as f32 / size as f32 - 0.5).clamp(0.0, last);
+        let lo = at as usize;
+        (lo, (lo + 1).min(side as usize - 1), at - lo as f32)
+    }));
 }
 
 #[cfg(test)]

@@ -282,17 +282,18 @@ impl Service for DisplayService {
 }
 
 impl DisplayService {
-    /// Takes the newest frame; counts the ones it replaces and the ones never seen.
+    /// Takes the newest frame (copied once); counts the ones it replaces and the ones never
+    /// seen.
     fn take_frames(&mut self) -> bool {
+        let mut newest = None;
         let mut taken = 0u64;
         loop {
             match self.frames.receive() {
                 Ok(Some(sample)) => {
-                    let header = *sample.header();
-                    self.stats.frames_unseen += self.gaps.missing_before(header.trace.seq);
-                    self.frame.header = Some(header);
-                    self.frame.payload.clear();
-                    self.frame.payload.extend_from_slice(sample.payload());
+                    let seq = sample.header().trace.seq;
+                    self.stats.frames_unseen += self.gaps.missing_before(seq);
+                    // The one before goes back to shared memory uncopied.
+                    newest = Some(sample);
                     taken += 1;
                 }
                 Ok(None) => break,
@@ -304,7 +305,13 @@ impl DisplayService {
             }
         }
         self.stats.frames_superseded += taken.saturating_sub(1);
-        taken > 0
+        let Some(sample) = newest else {
+            return false;
+        };
+        self.frame.header = Some(*sample.header());
+        self.frame.payload.clear();
+        self.frame.payload.extend_from_slice(sample.payload());
+        true
     }
 
     fn take_overlays(&mut self) {
