@@ -295,11 +295,8 @@ fn scan(
     let config = demo_config(args, base, &kind, out)?;
     let russ = std::env::current_exe().map_err(|e| format!("the russ binary: {e}"))?;
     let log = out.join("system.log");
-    let display_wanted = base
-        .services
-        .get(crate::supervisor::DISPLAY_SERVICE)
-        .is_some_and(|s| s.enabled);
-    let left_out = crate::supervisor::display_left_out(args.headless).filter(|_| display_wanted);
+    let left_out = crate::supervisor::display_left_out(base, args.headless);
+    let display_on = crate::supervisor::display_enabled(base) && left_out.is_none();
     if let Some(why) = &left_out {
         println!("russ demo: {why}: the operator display is left out");
     }
@@ -311,9 +308,8 @@ fn scan(
         if kind.correction { "on" } else { "off" },
         log.display()
     );
-    let display_on = display_wanted && left_out.is_none();
     let started = Instant::now();
-    let mut system = System::start(&russ, &config, domain.name(), &log, !display_on)?;
+    let mut system = System::start(&russ, &config, domain.name(), &log, left_out.is_some())?;
     let ipc = Ipc::open(&format!("russ-demo-{}", std::process::id()), domain)?;
     let states = ipc.value_subscriber::<channels::RobotStates>()?;
     let latency = ipc.value_subscriber::<channels::Latency>()?;

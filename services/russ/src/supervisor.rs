@@ -172,9 +172,20 @@ pub fn graphical_session() -> Result<(), &'static str> {
     }
 }
 
-/// Why the operator display is left out of a system started with `headless`, if it is.
-pub fn display_left_out(headless: bool) -> Option<String> {
-    if headless {
+/// Whether `config` runs the operator display (where there is a graphical session).
+pub fn display_enabled(config: &SystemConfig) -> bool {
+    config
+        .services
+        .get(DISPLAY_SERVICE)
+        .is_some_and(|s| s.enabled)
+}
+
+/// Why the operator display that `config` enables is left out of a system started with
+/// `headless`; `None` when it runs, or when the config does not enable it.
+pub fn display_left_out(config: &SystemConfig, headless: bool) -> Option<String> {
+    if !display_enabled(config) {
+        None
+    } else if headless {
         Some("--headless".to_string())
     } else {
         graphical_session().err().map(str::to_string)
@@ -240,22 +251,23 @@ impl Supervisor {
             }
         }
         let now = Instant::now();
-        let display_out = opts.only.is_none()
-            && config
-                .services
-                .get(DISPLAY_SERVICE)
-                .is_some_and(|s| s.enabled)
-            && display_left_out(opts.headless)
-                .inspect(|why| {
-                    eprintln!("russ up: {why}: the operator display is left out");
-                })
-                .is_some();
+        // `--only` names what to start, the display included.
+        let display_out = opts
+            .only
+            .is_none()
+            .then(|| display_left_out(&config, opts.headless))
+            .flatten();
+        if let Some(why) = &display_out {
+            eprintln!("russ up: {why}: the operator display is left out");
+        }
         let services: Vec<Supervised> = config
             .services
             .iter()
             .filter(|(name, spec)| match &opts.only {
                 Some(only) => only.contains(name),
-                None => spec.enabled && !(display_out && name.as_str() == DISPLAY_SERVICE),
+                None => {
+                    spec.enabled && !(display_out.is_some() && name.as_str() == DISPLAY_SERVICE)
+                }
             })
             .map(|(name, spec)| {
                 let (program, args) = match spec.command.split_first() {
