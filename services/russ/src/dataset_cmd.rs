@@ -44,8 +44,12 @@ pub struct DatasetArgs {
     pub config: Option<PathBuf>,
     /// Simulate this named operator (russ_gaze::profiles) instead of the config's
     /// `[gaze.operator]`.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "operator_population")]
     pub operator_profile: Option<String>,
+    /// Draw each recording's operator habits from the population of russ_gaze::population
+    /// (over the config's `[gaze.operator]`): training data that meets many operators.
+    #[arg(long)]
+    pub operator_population: bool,
 }
 
 /// Runs `russ dataset sim` with a progress bar.
@@ -77,6 +81,9 @@ pub fn run_dataset(cmd: DatasetCmd) -> Result<(), crate::CliError> {
             .unwrap_or(config.sizes.history_size as usize),
         reference_kernel_px: config.gaze.reference_kernel_px,
         operator,
+        population: args
+            .operator_population
+            .then(russ_gaze::population::OperatorPopulation::default),
     };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(

@@ -8,6 +8,7 @@
 //! - [`binning`]: gaze points grouped into each ultrasound frame's interval.
 //! - [`presence`]: gaze silence, the operator's gaze not reaching the system.
 //! - [`operator`]: a simulated sonographer's gaze (fixations, glances, blinks, intention switches).
+//! - [`population`]: operators with habits drawn per recording, for training datasets.
 //! - [`profiles`]: named simulated operators for evaluating estimators on unseen habits.
 //! - [`replay`]: recorded gaze as a CSV file.
 //! - [`recording`]: gaze recordings of the simulated dataset's sweeps (`shared/sim/DATASET.md`).
@@ -26,6 +27,7 @@ pub mod ingest;
 pub mod mapping;
 pub mod operator;
 pub mod plot;
+pub mod population;
 pub mod presence;
 pub mod profiles;
 pub mod recording;

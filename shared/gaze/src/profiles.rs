@@ -2,10 +2,12 @@
 //! trained on (`russ eval estimator --operator-profile NAME`, `russ dataset sim
 //! --operator-profile NAME`).
 //!
-//! `training` is [`OperatorParams::default`], the operator of the training datasets. Every other
-//! profile changes habits the estimator must not depend on, to values inside the ranges that
-//! eye-tracking studies report (docs/ARCHITECTURE.md, "The simulated operator", cites them). None
-//! of their parameter values is used in training.
+//! `training` is [`OperatorParams::default`], the operator of the single-operator datasets.
+//! Every other profile changes habits the estimator must not depend on, to values inside the
+//! ranges that eye-tracking studies report (docs/ARCHITECTURE.md, "The simulated operator",
+//! cites them). No training recording uses one of their parameter sets; each but
+//! `calibration-offset` is one operator inside the ranges of the training population
+//! ([`crate::population`]), and `calibration-offset`'s error is beyond them.
 
 use crate::operator::OperatorParams;
 

@@ -17,6 +17,7 @@
 use crate::operator::{
     FrameGeometry, IntentionSwitch, OperatorModel, OperatorParams, VisibleVessel,
 };
+use crate::population::{OperatorHabits, OperatorPopulation};
 use crate::{GazeParamsError, SimulatedGaze};
 use ndarray::{Array2, Array3, Array4, ArrayView2, ArrayView3, ArrayView4};
 use rand::{Rng, SeedableRng};
@@ -46,6 +47,9 @@ pub const SAMPLE_FIELDS: usize = 4;
 
 /// High bit of the ChaCha stream of a recording: the volunteers' streams are small numbers.
 const GAZE_STREAM: u64 = 1 << 63;
+/// Next bit: the stream a recording's habits are drawn from, apart from its schedule's, so
+/// that a population dataset keeps the schedules and seeds of the single-operator one.
+const HABITS_STREAM: u64 = 1 << 62;
 
 /// Largest heatmap side, px.
 const MAX_HEATMAP_PX: usize = 1024;
@@ -85,6 +89,8 @@ pub struct RecordingParams {
     pub reference_kernel_px: usize,
     /// The operator's habits; `schedule` and `seed` are set per recording.
     pub operator: OperatorParams,
+    /// Draw each recording's habits from this population instead (over `operator`).
+    pub population: Option<OperatorPopulation>,
 }
 
 impl Default for RecordingParams {
@@ -94,6 +100,7 @@ impl Default for RecordingParams {
             heatmap_size_px: 64,
             reference_kernel_px: russ_vision::heatmap::PAPER_KERNEL_PX,
             operator: OperatorParams::default(),
+            population: None,
         }
     }
 }
@@ -112,6 +119,9 @@ pub struct RecordingSchedule {
     pub switch_vessel: Option<u8>,
     /// Seed of the operator's random stream.
     pub operator_seed: u64,
+    /// This recording's habits, when drawn from a population (`--operator-population`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub habits: Option<OperatorHabits>,
 }
 
 impl RecordingSchedule {
@@ -399,6 +409,17 @@ impl GazeRecorder {
         };
         let switch_time_s: f64 = rng.random_range(duration_s / 3.0..=duration_s * 2.0 / 3.0);
         let switches = r % 2 == 1 && switch_time_s > 0.0;
+        let habits = self.params.population.as_ref().map(|population| {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.dataset_seed);
+            rng.set_stream(
+                GAZE_STREAM
+                    | HABITS_STREAM
+                    | (volunteer as u64) << 32
+                    | (sweep as u64) << 16
+                    | r as u64,
+            );
+            population.draw(&mut rng)
+        });
         RecordingSchedule {
             volunteer,
             sweep,
@@ -407,6 +428,7 @@ impl GazeRecorder {
             switch_time_s: switches.then_some(switch_time_s),
             switch_vessel: switches.then_some(3 - start_vessel),
             operator_seed: rng.random(),
+            habits,
         }
     }
 
@@ -470,10 +492,14 @@ impl GazeRecorder {
                     vessel_id,
                 });
             }
+            let habits = match &schedule.habits {
+                Some(habits) => habits.apply(&self.params.operator),
+                None => self.params.operator.clone(),
+            };
             let mut operator = OperatorModel::new(OperatorParams {
                 schedule: switches,
                 seed: schedule.operator_seed,
-                ..self.params.operator.clone()
+                ..habits
             })?;
             let first = out.gaze_samples.len();
             for i in 0..m {

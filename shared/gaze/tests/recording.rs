@@ -2,9 +2,11 @@
 //! synthetic 30 fps sweep (no rendering) for the schedule, the samples and the heatmaps.
 
 use ndarray::{Array1, Array2, Array3, Array4};
+use russ_gaze::OperatorParams;
+use russ_gaze::population::{OperatorHabits, OperatorPopulation};
 use russ_gaze::recording::{
-    GazeDatasetIndex, GazeRecorder, HEATMAPS_KEY, INTENTION_KEY, RecordingParams, SAMPLES_KEY,
-    SweepRecordings, TARGET_KEY, read_npy, write_dataset_with_gaze,
+    GazeDatasetIndex, GazeRecorder, HEATMAPS_KEY, INTENTION_KEY, RecordingParams,
+    RecordingSchedule, SAMPLES_KEY, SweepRecordings, TARGET_KEY, read_npy, write_dataset_with_gaze,
 };
 use russ_sim::dataset::{DatasetIndex, DatasetOptions, FrameTiming, RenderedSweep};
 use russ_sim::{ProbeParams, VesselTruth};
@@ -315,4 +317,68 @@ fn same_seed_same_recordings_and_bad_sizes_are_refused() {
     );
     let err = GazeRecorder::new(&params(2, 0), 1).unwrap_err();
     assert!(err.to_string().contains("heatmap size"), "{err}");
+}
+
+#[test]
+fn a_population_draws_each_recordings_habits_keeps_the_schedules_and_records_the_habits() {
+    let sweep = SyntheticSweep::new();
+    let rendered = sweep.rendered(Path::new("."));
+    let mut single = GazeRecorder::new(&params(4, 64), 5).unwrap();
+    let one_operator = single.simulate(&rendered).unwrap();
+    let mut population = GazeRecorder::new(
+        &RecordingParams {
+            population: Some(OperatorPopulation::default()),
+            ..params(4, 64)
+        },
+        5,
+    )
+    .unwrap();
+    let drawn = population.simulate(&rendered).unwrap();
+    let (single_index, index) = (
+        single.into_index().unwrap(),
+        population.into_index().unwrap(),
+    );
+    let habits: Vec<OperatorHabits> = index
+        .recordings
+        .iter()
+        .map(|r| r.habits.expect("population recordings record their habits"))
+        .collect();
+    assert!(habits.windows(2).all(|w| w[0] != w[1]), "{habits:?}");
+    for (r, habits) in habits.iter().enumerate() {
+        let schedule = index.schedule(0, 0, r).unwrap();
+        let without_habits = RecordingSchedule {
+            habits: None,
+            ..*schedule
+        };
+        assert_eq!(single_index.schedule(0, 0, r), Some(&without_habits));
+        // The recording is that operator's: simulating it alone gives the same heatmaps.
+        let mut alone = GazeRecorder::new(
+            &RecordingParams {
+                operator: habits.apply(&OperatorParams::default()),
+                ..params(4, 64)
+            },
+            5,
+        )
+        .unwrap();
+        let made = alone.simulate(&rendered).unwrap();
+        let frame = made.frames * 64 * 64;
+        assert_eq!(
+            made.heatmaps[r * frame..][..frame],
+            drawn.heatmaps[r * frame..][..frame],
+            "recording {r}"
+        );
+        assert_eq!(
+            alone.into_index().unwrap().schedule(0, 0, r),
+            Some(&without_habits)
+        );
+    }
+    assert_eq!(one_operator.intention, drawn.intention);
+    assert_ne!(one_operator.heatmaps, drawn.heatmaps);
+    let json = serde_json::to_string(&index).unwrap();
+    assert!(json.contains("\"habits\""));
+    assert!(
+        !serde_json::to_string(&single_index)
+            .unwrap()
+            .contains("habits")
+    );
 }

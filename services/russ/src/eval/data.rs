@@ -360,6 +360,7 @@ impl SimIndex {
                 tracker_rate_hz: gaze.tracker_rate_hz,
                 ..operator.clone()
             },
+            population: None,
         };
         let made = GazeRecorder::new(&params, self.index.seed)
             .and_then(|mut recorder| recorder.simulate(&rendered))
