@@ -7,9 +7,10 @@
 //! calibration error is drawn as an angle of visual angle in a uniform direction, because that
 //! is how trackers' accuracy is reported. The named evaluation profiles
 //! ([`crate::profiles`]) are single operators inside these ranges, no recording using one of
-//! their parameter sets, except `calibration-offset`: its 1.5 degrees lie beyond the 1.2 degrees
-//! the population draws (the accuracy of a good calibration, 0.5-1 degree), so it measures how an
-//! estimator copes with a calibration worse than any it was trained on.
+//! their parameter sets, except in two habits, which measure how an estimator copes with an
+//! operator beyond any it was trained on: `calibration-offset`'s 1.5 degrees lie beyond the 1.2
+//! degrees the population draws (the accuracy of a fair calibration; 0.5-1 degree for a good
+//! one), and `long-glances`' glances (380 ms on average) beyond its longest (320 ms).
 
 use crate::operator::OperatorParams;
 use crate::profiles::offset_in_image_mm;
@@ -83,7 +84,8 @@ pub struct OperatorPopulation {
     pub sample_noise_px: RangeInclusive<f64>,
     /// Glances per second.
     pub glance_rate_hz: RangeInclusive<f64>,
-    /// Mean glance duration, ms.
+    /// Mean glance duration, ms. Longer glances than these are hard to tell from a switch in
+    /// the time a switch may take (models/training/RUNS.md, run 14).
     pub glance_mean_ms: RangeInclusive<f64>,
     /// Standard deviation of the glance duration as a fraction of its mean.
     pub glance_sd_fraction: RangeInclusive<f64>,
@@ -107,7 +109,7 @@ impl Default for OperatorPopulation {
             calibration_error_deg: 0.0..=1.2,
             sample_noise_px: 0.5..=3.5,
             glance_rate_hz: 0.1..=0.7,
-            glance_mean_ms: 150.0..=420.0,
+            glance_mean_ms: 150.0..=320.0,
             glance_sd_fraction: 0.2..=0.35,
             glance_elsewhere_fraction: 0.1..=0.5,
             blink_rate_hz: 0.08..=0.45,
@@ -183,7 +185,8 @@ mod tests {
     }
 
     #[test]
-    fn every_evaluation_profile_but_the_calibration_error_lies_inside_the_population() {
+    fn the_evaluation_profiles_lie_inside_the_population_but_the_longest_glances_and_the_calibration_error()
+     {
         let p = OperatorPopulation::default();
         let within = |r: &RangeInclusive<f64>, v: f64| r.contains(&v);
         for profile in PROFILES {
@@ -211,7 +214,7 @@ mod tests {
                 ),
                 (
                     "glance_mean_ms",
-                    within(&p.glance_mean_ms, o.glance_mean_ms),
+                    (profile.name == "long-glances") != within(&p.glance_mean_ms, o.glance_mean_ms),
                 ),
                 ("blink_rate_hz", within(&p.blink_rate_hz, o.blink_rate_hz)),
                 ("blink_ms", within(&p.blink_ms, o.blink_ms)),

@@ -5,9 +5,10 @@
 //! `training` is [`OperatorParams::default`], the operator of the single-operator datasets.
 //! Every other profile changes habits the estimator must not depend on, to values inside the
 //! ranges that eye-tracking studies report (docs/ARCHITECTURE.md, "The simulated operator",
-//! cites them). No training recording uses one of their parameter sets; each but
-//! `calibration-offset` is one operator inside the ranges of the training population
-//! ([`crate::population`]), and `calibration-offset`'s error is beyond them.
+//! cites them). No training recording uses one of their parameter sets; each is one operator
+//! inside the ranges of the training population ([`crate::population`]) but for the glance
+//! durations of `long-glances` and the calibration error of `calibration-offset`, which are
+//! beyond them.
 
 use crate::operator::OperatorParams;
 
