@@ -157,7 +157,7 @@ impl OperatorPopulation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::profiles::{DISPLAY_MAGNIFICATION, PROFILES, VIEWING_DISTANCE_MM};
+    use crate::profiles::{PROFILES, visual_angle_deg};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use russ_core::validate::{Problems, Validate};
@@ -175,13 +175,18 @@ mod tests {
             assert!(problems.is_empty(), "{habits:?}: {problems:?}");
         }
         assert!(draws.windows(2).all(|w| w[0] != w[1]));
-        let largest_offset_mm = draws
+        let errors_deg: Vec<f64> = draws
             .iter()
-            .map(|h| h.calibration_offset_mm[0].hypot(h.calibration_offset_mm[1]))
-            .fold(0.0, f64::max);
-        let most_mm = offset_in_image_mm(*population.calibration_error_deg.end(), [1.0, 0.0])[0];
-        assert!(largest_offset_mm <= most_mm + 1e-9);
-        assert!(largest_offset_mm > 0.8 * most_mm);
+            .map(|h| visual_angle_deg(h.calibration_offset_mm))
+            .collect();
+        let most_deg = *population.calibration_error_deg.end();
+        for &e in &errors_deg {
+            assert!(
+                (0.0..=most_deg + 1e-9).contains(&e),
+                "calibration error {e} degrees"
+            );
+        }
+        assert!(errors_deg.iter().any(|&e| e > 0.8 * most_deg));
     }
 
     #[test]
@@ -191,9 +196,7 @@ mod tests {
         let within = |r: &RangeInclusive<f64>, v: f64| r.contains(&v);
         for profile in PROFILES {
             let o = profile.params();
-            let on_screen_mm = o.calibration_offset_mm[0].hypot(o.calibration_offset_mm[1])
-                * DISPLAY_MAGNIFICATION;
-            let error_deg = (on_screen_mm / VIEWING_DISTANCE_MM).atan().to_degrees();
+            let error_deg = visual_angle_deg(o.calibration_offset_mm);
             let checks = [
                 (
                     "fixation_mean_ms",

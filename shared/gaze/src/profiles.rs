@@ -50,6 +50,13 @@ pub fn offset_in_image_mm(degrees: f64, direction: [f64; 2]) -> [f64; 2] {
     ]
 }
 
+/// The visual angle, degrees, of an offset of `offset_mm` in the image (the inverse of
+/// [`offset_in_image_mm`]).
+pub fn visual_angle_deg(offset_mm: [f64; 2]) -> f64 {
+    let on_screen_mm = offset_mm[0].hypot(offset_mm[1]) * DISPLAY_MAGNIFICATION;
+    (on_screen_mm / VIEWING_DISTANCE_MM).atan().to_degrees()
+}
+
 /// Every profile, `training` first.
 pub const PROFILES: [OperatorProfile; 6] = [
     OperatorProfile {
@@ -159,11 +166,12 @@ mod tests {
     }
 
     #[test]
-    fn one_and_a_half_degrees_is_about_three_millimetres_of_the_image() {
+    fn one_and_a_half_degrees_is_about_three_millimetres_of_the_image_and_back() {
         let [x, y] = offset_in_image_mm(1.5, [0.8, 0.6]);
         let magnitude = x.hypot(y);
         // 650 mm * tan(1.5 deg) = 17.0 mm on the screen, / 4.8.
         assert!((magnitude - 3.546).abs() < 0.01, "{magnitude}");
         assert!((y / x - 0.75).abs() < 1e-9);
+        assert!((visual_angle_deg([x, y]) - 1.5).abs() < 1e-9);
     }
 }

@@ -400,8 +400,9 @@ impl GazeRecorder {
         r: usize,
         duration_s: f64,
     ) -> RecordingSchedule {
+        let key = GAZE_STREAM | (volunteer as u64) << 32 | (sweep as u64) << 16 | r as u64;
         let mut rng = ChaCha8Rng::seed_from_u64(self.dataset_seed);
-        rng.set_stream(GAZE_STREAM | (volunteer as u64) << 32 | (sweep as u64) << 16 | r as u64);
+        rng.set_stream(key);
         let start_vessel = if r < self.params.recordings_per_sweep / 2 {
             1
         } else {
@@ -411,13 +412,7 @@ impl GazeRecorder {
         let switches = r % 2 == 1 && switch_time_s > 0.0;
         let habits = self.params.population.as_ref().map(|population| {
             let mut rng = ChaCha8Rng::seed_from_u64(self.dataset_seed);
-            rng.set_stream(
-                GAZE_STREAM
-                    | HABITS_STREAM
-                    | (volunteer as u64) << 32
-                    | (sweep as u64) << 16
-                    | r as u64,
-            );
+            rng.set_stream(key | HABITS_STREAM);
             population.draw(&mut rng)
         });
         RecordingSchedule {
