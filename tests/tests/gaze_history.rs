@@ -1,5 +1,6 @@
 //! The gaze and history services as real processes: malformed gaze datagrams over real UDP,
-//! and history windows across restarts of their reader and of the history service itself.
+//! history windows across restarts of their reader and of the history service itself, and
+//! the history's drift correction moving an offset tracker's gaze back onto the vessel.
 //!
 //! Each test has its own iceoryx2 domain, config file and UDP port. Sizes are small (frames
 //! 64 x 64, heatmaps and masks 16 x 16, 64-frame windows) to keep the tests fast.
@@ -308,5 +309,54 @@ fn gaze_silence_is_stated_in_heatmaps_and_windows_and_ends_with_the_next_sample(
     let counters = gaze.expect_line(WAIT, "final counters", |l| l.starts_with("gaze counters:"));
     assert_eq!(fields(&counters)["silences"], 2, "{counters}");
     drop((heatmaps, windows));
+    cleanup(&domain);
+}
+
+/// The `x,y` pair of `key=x,y` in a `drift` line.
+fn point(line: &str, key: &str) -> [f32; 2] {
+    let value = line
+        .split_whitespace()
+        .find_map(|kv| kv.strip_prefix(&format!("{key}=")))
+        .unwrap_or_else(|| panic!("no {key} in {line}"));
+    let mut xy = value.split(',').map(|v| v.parse::<f32>().expect("number"));
+    [xy.next().unwrap(), xy.next().unwrap()]
+}
+
+#[test]
+fn the_history_moves_an_offset_trackers_gaze_onto_the_vessel_its_vessel_maps_show() {
+    let domain = unique_domain("drift");
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "");
+    let history = service("russ-history", &config, &domain);
+    let offset = [3.0f32, -2.0];
+    let feed = gaze_peer(&["drift", &domain, SIDE, FRAMES, "3", "-2"]);
+    let miss = |l: &str| {
+        let (g, v) = (point(l, "gaze"), point(l, "vessel"));
+        [g[0] - v[0], g[1] - v[1]]
+    };
+    let is_drift = |l: &str| l.starts_with("drift ");
+    // Before enough fixations have voted the gaze goes into the window as the tracker saw it.
+    let first = feed.expect_line(WAIT, "a window", is_drift);
+    let m = miss(&first);
+    assert!(
+        (m[0] - offset[0]).abs() < 0.3 && (m[1] - offset[1]).abs() < 0.3,
+        "{first}"
+    );
+    // Then on the vessel.
+    let corrected = feed.expect_line(WAIT, "a window 150 frames on", |l| {
+        is_drift(l) && field(l, "seq") >= 150
+    });
+    let m = miss(&corrected);
+    assert!(m[0].abs() < 0.5 && m[1].abs() < 0.5, "{corrected}");
+    history.signal(libc::SIGTERM);
+    let counters = history.expect_line(WAIT, "final counters", |l| {
+        l.starts_with("history counters:")
+    });
+    let found = point(&counters, "drift_offset_px");
+    assert!(
+        (found[0] - offset[0]).abs() < 0.5 && (found[1] - offset[1]).abs() < 0.5,
+        "{counters}"
+    );
+    drop(feed);
     cleanup(&domain);
 }

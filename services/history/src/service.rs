@@ -1,13 +1,16 @@
 //! The history as a [`Service`]: every gaze heatmap enters the window with the previous frame's
 //! mask, waited for up to `history.mask_wait_ms` (past that, the newest older mask there is,
 //! counted as late); each step publishes the window of the newest heatmap (the ones it
-//! supersedes are counted). Bad input is counted in the assembler and reported rate-limited.
+//! supersedes are counted), its gaze frames moved by the drift correction's offset
+//! (`russ_perception::drift`, voting with the segmenter's vessel maps). Bad input is counted in
+//! the assembler and reported rate-limited.
 
 use russ_core::latency::LatencyRecorder;
 use russ_core::messages::GazePresence;
 use russ_core::{Stage, Trace, monotonic_ns};
 use russ_ipc::{ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, channels};
 use russ_perception::HistorySection;
+use russ_perception::drift::{DriftError, GazeDriftCorrector};
 use russ_perception::history::{AssembleError, Stats, WindowAssembler, WindowInfo, WindowSizes};
 use russ_service::{Context, Reporter, STEP_WAIT, Service, Step};
 
@@ -25,6 +28,8 @@ pub enum ServiceError {
     Channel(#[from] ChannelOpenError),
     #[error(transparent)]
     Assemble(#[from] AssembleError),
+    #[error(transparent)]
+    Drift(#[from] DriftError),
 }
 
 pub struct HistoryService {
@@ -33,6 +38,8 @@ pub struct HistoryService {
     assembler: WindowAssembler,
     heatmaps: SliceSubscriber<channels::GazeHeatmaps>,
     masks: SliceSubscriber<channels::Masks>,
+    vessel_maps: SliceSubscriber<channels::VesselMaps>,
+    drift: GazeDriftCorrector,
     windows: SlicePublisher<channels::HistoryWindows>,
     latency: LatencyRecorder,
     reporter: Reporter,
@@ -67,6 +74,14 @@ impl Service for HistoryService {
         let masks = ctx
             .ipc
             .subscriber::<channels::Masks>(Shape::image(mask_side, mask_side))?;
+        let vessel_maps = ctx
+            .ipc
+            .subscriber::<channels::VesselMaps>(Shape::image(mask_side, mask_side))?;
+        let drift = GazeDriftCorrector::new(
+            &config.history.drift_correction,
+            side as usize,
+            mask_side as usize,
+        )?;
         let windows = ctx
             .ipc
             .publisher::<channels::HistoryWindows>(Shape::new(&[2, frames, side, side]))?;
@@ -79,6 +94,8 @@ impl Service for HistoryService {
             assembler,
             heatmaps,
             masks,
+            vessel_maps,
+            drift,
             windows,
             latency: LatencyRecorder::new(ctx.budget_ns()),
             reporter: Reporter::default(),
@@ -107,6 +124,9 @@ impl Service for HistoryService {
             self.await_previous_mask(trace.seq, received_ns + self.mask_wait_ns);
             let gaze = heatmap.header().gaze;
             trace.set_received(Stage::History, received_ns);
+            if let Err(e) = self.drift.observe_gaze(trace.seq, heatmap.payload()) {
+                self.reporter.warn("heatmap", e);
+            }
             match self.assembler.add_heatmap(trace.seq, heatmap.payload()) {
                 Ok(info) => {
                     if newest.replace((trace, info, gaze)).is_some() {
@@ -120,6 +140,7 @@ impl Service for HistoryService {
             self.publish(trace, info, gaze);
         }
         self.take_masks();
+        self.take_vessel_maps();
         self.heatmaps.wait(STEP_WAIT);
         Ok(Step::Continue)
     }
@@ -139,11 +160,17 @@ impl HistoryService {
     fn publish(&mut self, mut trace: Trace, info: WindowInfo, gaze: GazePresence) {
         let missing = self.assembler.counters().missing_masks;
         let (frames, side) = (self.frames, self.side);
-        let assembler = &self.assembler;
+        let (assembler, drift) = (&self.assembler, &mut self.drift);
         let mut written = Ok(());
         let sent = self.windows.publish(|header, payload| {
             // The sizes were checked when the assembler and the channel were made.
-            written = assembler.write_window(payload);
+            written = assembler.write_window(payload).map_err(ServiceError::from);
+            if written.is_ok() {
+                let gaze_frames = payload.len() / 2;
+                written = drift
+                    .correct_frames(&mut payload[..gaze_frames])
+                    .map_err(ServiceError::from);
+            }
             trace.set_done(Stage::History, monotonic_ns());
             header.trace = trace;
             header.frames = frames;
@@ -202,14 +229,35 @@ impl HistoryService {
         }
     }
 
+    /// Lets the drift correction vote with every queued vessel map.
+    fn take_vessel_maps(&mut self) {
+        loop {
+            match self.vessel_maps.receive() {
+                Ok(Some(map)) => {
+                    let seq = map.header().trace.seq;
+                    if let Err(e) = self.drift.observe_vessels(seq, map.payload()) {
+                        self.reporter.warn("vessel map", e);
+                    }
+                }
+                Ok(None) => return,
+                Err(e) => {
+                    self.reporter.warn("vessel map receive", e);
+                    return;
+                }
+            }
+        }
+    }
+
     fn stats(&self) -> Stats<'_> {
-        let receive_errors =
-            self.reporter.count("heatmap receive") + self.reporter.count("mask receive");
+        let receive_errors = self.reporter.count("heatmap receive")
+            + self.reporter.count("mask receive")
+            + self.reporter.count("vessel map receive");
         Stats {
             assembler: &self.assembler,
             receive_errors,
             windows_superseded: self.windows_superseded,
             late_masks: self.late_masks,
+            drift: &self.drift,
         }
     }
 }

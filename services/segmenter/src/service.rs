@@ -9,6 +9,11 @@
 //! determinism). Only the same frame's map has its stage stamps merged into the mask's trace:
 //! another frame's stamps belong to that frame.
 //!
+//! Every `models.vessel_map_every_frames` the frame is segmented once more, after its mask
+//! went out, with an all-zero attention, and that map of every vessel goes to the history's
+//! drift correction on `VesselMaps`: off the mask's path, it only delays the next frame when
+//! that one is already waiting.
+//!
 //! The map's gaze presence goes into the mask. While the gaze is silent the target is held on
 //! the vessel nearest the last target found, instead of the one the (uninformed) attention
 //! favours, so that a scan that goes on in silence stays on the followed vessel.
@@ -41,6 +46,7 @@ struct Counters {
     skipped_frames: u64,
     /// Masks whose target was held on the followed vessel because the gaze was silent.
     held_in_silence: u64,
+    vessel_maps: u64,
 }
 
 pub struct SegmenterService {
@@ -51,6 +57,9 @@ pub struct SegmenterService {
     frames: SliceSubscriber<channels::Frames>,
     attention: SliceSubscriber<channels::Attention>,
     masks: SlicePublisher<channels::Masks>,
+    vessel_maps: SlicePublisher<channels::VesselMaps>,
+    /// Frames between vessel maps (0: none).
+    vessel_map_every_frames: u64,
     segmenter: Segmenter,
     /// The two newest attention maps received, newest last: the wanted one may be followed by
     /// a newer one before its frame is taken.
@@ -80,6 +89,9 @@ impl Service for SegmenterService {
         let masks = ctx
             .ipc
             .publisher::<channels::Masks>(Shape::image(seg, seg))?;
+        let vessel_maps = ctx
+            .ipc
+            .publisher::<channels::VesselMaps>(Shape::image(seg, seg))?;
         let segmenter = Segmenter::from_config(&config.models, sizes)?;
         let (lag, wait_ms) = (
             config.models.attention_lag_frames,
@@ -103,6 +115,8 @@ impl Service for SegmenterService {
             frames,
             attention,
             masks,
+            vessel_maps,
+            vessel_map_every_frames: config.models.vessel_map_every_frames,
             segmenter,
             attention_maps: [None, None],
             latency: LatencyRecorder::new(ctx.budget_ns()),
@@ -203,6 +217,10 @@ impl Service for SegmenterService {
             // The mask went out without a target: the controller counts the frame.
             (_, Err(e)) => self.reporter.warn("bad frame", e),
         }
+        let every = self.vessel_map_every_frames;
+        if every > 0 && seq % every == 0 {
+            self.publish_vessel_map(&frame, trace);
+        }
         Ok(Step::Continue)
     }
 
@@ -214,13 +232,34 @@ impl Service for SegmenterService {
         let c = &self.counters;
         Some(format!(
             "segmenter counters: masks={} stale_attention={} frames_skipped={} \
-             held_in_silence={}",
-            c.masks, c.stale_attention, c.skipped_frames, c.held_in_silence
+             held_in_silence={} vessel_maps={}",
+            c.masks, c.stale_attention, c.skipped_frames, c.held_in_silence, c.vessel_maps
         ))
     }
 }
 
 impl SegmenterService {
+    /// Segments `frame` with no attention and publishes the map of every vessel.
+    fn publish_vessel_map(&mut self, frame: &Received<channels::Frames>, trace: russ_core::Trace) {
+        let header = frame.header();
+        let (segmenter, seg) = (&mut self.segmenter, self.seg);
+        let mut outcome = Ok(());
+        let sent = self.vessel_maps.publish(|h, map| {
+            if let Err(e) = segmenter.segment(frame.payload(), header.pixel_spacing_mm, None, map) {
+                map.fill(0);
+                outcome = Err(e);
+            }
+            h.trace = trace;
+            h.width = seg;
+            h.height = seg;
+        });
+        match (sent, outcome) {
+            (Ok(_), Ok(())) => self.counters.vessel_maps += 1,
+            (Err(e), _) => self.reporter.warn("vessel map not published", e),
+            (_, Err(e)) => self.reporter.warn("vessel map", e),
+        }
+    }
+
     /// The newest queued frame; older queued ones are counted as superseded (the segmenter
     /// is behind and latency matters more than completeness: the history fills a missing
     /// mask with zeros), and sequence numbers never received as unseen.

@@ -281,6 +281,18 @@ pub struct VesselMaskHeader {
     pub gaze: GazePresence,
 }
 
+/// Header of a vessel map: the segmenter's mask of a frame for an all-zero attention (every
+/// vessel it finds), for the history's drift correction; payload: `width * height` u8 (0 or 1).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("russ::VesselMapHeader")]
+pub struct VesselMapHeader {
+    /// The frame's trace (its `seq` pairs the map with that frame's gaze).
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+}
+
 /// The controller's view of the robot, published at up to the control rate.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]

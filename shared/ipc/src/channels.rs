@@ -107,6 +107,12 @@ slice_channel!(
     Masks, "russ/mask", VesselMaskHeader, u8, PER_FRAME_RECORDED
 );
 
+slice_channel!(
+    /// Every vessel of a frame (the segmenter's mask for an all-zero attention), every
+    /// `models.vessel_map_every_frames`, for the history's drift correction.
+    VesselMaps, "russ/vessel-map", VesselMapHeader, u8, PER_FRAME
+);
+
 value_channel!(
     /// Gaze samples as ingested (for recording); a tracker at 133 Hz fills 64 in about 0.5 s.
     GazeSamples,

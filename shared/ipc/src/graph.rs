@@ -140,6 +140,13 @@ pub const CHANNELS: &[ChannelSpec] = &[
         many_publishers: false,
     },
     ChannelSpec {
+        name: "russ/vessel-map",
+        carries: "every vessel of a frame, for the drift correction",
+        publishers: &["segmenter"],
+        subscribers: &[opt("history")],
+        many_publishers: false,
+    },
+    ChannelSpec {
         name: "russ/scan-request",
         carries: "scan start/stop/resume",
         publishers: &["russ scan", "russ bench", "display"],

@@ -34,6 +34,11 @@ pub struct ModelsSection {
     /// ms. Default 10: the estimator usually finishes within a few ms of its frame, and the
     /// wait is part of the frame-to-command budget.
     pub attention_wait_ms: u64,
+    /// Every this many frames the segmenter also segments the frame with an all-zero
+    /// attention (every vessel) and publishes that vessel map, after the frame's mask: the
+    /// history's drift correction votes with it (`[history.drift_correction]`). 0: never.
+    /// Default 3 (10 Hz at 30 fps: one more segmenter run per 3 frames, off the mask's path).
+    pub vessel_map_every_frames: u64,
     /// How the segmenter picks the target vessel among the predicted components. Default
     /// `attention`.
     pub target: TargetRule,
@@ -258,8 +263,18 @@ impl Validate for ModelsSection {
             0,
             MAX_ATTENTION_WAIT_MS,
         );
+        p.range(
+            key(at, "vessel_map_every_frames"),
+            self.vessel_map_every_frames,
+            0,
+            MAX_VESSEL_MAP_EVERY_FRAMES,
+        );
     }
 }
+
+/// Rarest accepted vessel map: beyond about 10 s apart the maps vote too seldom to follow a
+/// drifting calibration.
+const MAX_VESSEL_MAP_EVERY_FRAMES: u64 = 300;
 
 impl Default for ModelsSection {
     fn default() -> Self {
@@ -273,6 +288,7 @@ impl Default for ModelsSection {
             segmenter_model: None,
             attention_lag_frames: 0,
             attention_wait_ms: 10,
+            vessel_map_every_frames: 3,
             target: TargetRule::default(),
             estimator_threads: None,
             segmenter_threads: None,
@@ -292,6 +308,10 @@ pub struct HistorySection {
     /// normally out before the next frame's heatmap, and with it every window has one defined
     /// content, so a replay makes the same windows (`docs/ARCHITECTURE.md`, determinism).
     pub mask_wait_ms: u64,
+    /// The online correction of the tracker's calibration error
+    /// ([`crate::drift::GazeDriftCorrector`]); it votes with the vessel maps the segmenter
+    /// makes every `models.vessel_map_every_frames`.
+    pub drift_correction: DriftCorrectionParams,
 }
 
 impl Default for HistorySection {
@@ -299,7 +319,51 @@ impl Default for HistorySection {
         HistorySection {
             max_mask_lag_frames: 3,
             mask_wait_ms: 10,
+            drift_correction: DriftCorrectionParams::default(),
         }
+    }
+}
+
+/// `[history.drift_correction]`: see [`crate::drift`]. Distances are px of the gaze heatmap
+/// (`sizes.history_size`; 0.6 mm at 64 px of the simulated 38 x 40 mm image).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DriftCorrectionParams {
+    /// Correct the gaze at all. Default true (with no vessel maps it never moves the gaze).
+    pub enabled: bool,
+    /// Largest offset corrected, px. Default 9 (5.4 mm, about 2.3 degrees at 550 mm: beyond
+    /// any calibration worth keeping, and under half the distance between two vessels).
+    pub max_offset_px: f32,
+    /// Frames over which old votes fade to 1/e. Default 600 (20 s at 30 fps: a calibration
+    /// error drifts over minutes, and a scan's scene changes within seconds).
+    pub memory_frames: u32,
+    /// Fixation frames that must have voted before the first correction. Default 5 (about
+    /// 0.6 s of vessel maps every 3rd frame, one or two fixations: every frame uncorrected is
+    /// a frame segmented beside the vessel, and the later votes outweigh a wrong start).
+    pub min_fixations: u32,
+    /// Largest move of the gaze centroid from one frame to the next that is still a fixation,
+    /// px. Default 1.5 (a saccade moves it by several px a frame).
+    pub max_step_px: f32,
+}
+
+impl Default for DriftCorrectionParams {
+    fn default() -> Self {
+        DriftCorrectionParams {
+            enabled: true,
+            max_offset_px: 9.0,
+            memory_frames: 600,
+            min_fixations: 5,
+            max_step_px: 1.5,
+        }
+    }
+}
+
+impl Validate for DriftCorrectionParams {
+    fn validate(&self, at: &str, p: &mut Problems) {
+        p.range(key(at, "max_offset_px"), self.max_offset_px, 0.5, 32.0);
+        p.range(key(at, "memory_frames"), self.memory_frames, 1, 100_000);
+        p.range(key(at, "min_fixations"), self.min_fixations, 1, 100_000);
+        p.range(key(at, "max_step_px"), self.max_step_px, 0.1, 16.0);
     }
 }
 
@@ -317,6 +381,8 @@ impl Validate for HistorySection {
             0,
             MAX_MASK_WAIT_MS,
         );
+        self.drift_correction
+            .validate(&key(at, "drift_correction"), p);
     }
 }
 

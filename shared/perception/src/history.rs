@@ -16,6 +16,7 @@
 //! its first sample; a restarted history service starts from empty, and the window header says
 //! how much of the window is real (`filled`).
 
+use crate::drift::GazeDriftCorrector;
 use russ_vision::{HistoryCounters, HistoryError, HistoryParams, HistoryRing, VisionError};
 use std::fmt;
 
@@ -255,17 +256,21 @@ pub struct Stats<'a> {
     pub windows_superseded: u64,
     /// Heatmaps whose previous frame's mask did not come within `history.mask_wait_ms`.
     pub late_masks: u64,
+    /// The drift correction's state.
+    pub drift: &'a GazeDriftCorrector,
 }
 
 impl fmt::Display for Stats<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let c = self.assembler.counters();
         let r = self.assembler.ring_counters();
+        let (offset, d) = (self.drift.offset_px(), self.drift.counters());
         write!(
             f,
             "history counters: windows={} windows_superseded={} masks={} missing_masks={} late_masks={} \
              masks_bad_length={} duplicates={} out_of_order={} heatmaps_bad_length={} gap_frames={} resets={} \
-             sequence_restarts={} receive_errors={}",
+             sequence_restarts={} receive_errors={} drift_offset_px={:.2},{:.2} drift_fixations={} \
+             vessel_maps={} drift_votes={}",
             c.windows,
             self.windows_superseded,
             c.masks,
@@ -279,6 +284,11 @@ impl fmt::Display for Stats<'_> {
             r.resets,
             c.sequence_restarts,
             self.receive_errors,
+            offset[0],
+            offset[1],
+            d.fixations,
+            d.vessel_maps,
+            d.votes,
         )
     }
 }

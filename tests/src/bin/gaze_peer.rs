@@ -14,6 +14,12 @@
 //!   `window seq=S filled=F gaze_ok=B masks_ok=B mask_zero=K silent=B`: `gaze_ok` when each filled frame
 //!   holds its own seq and the unfilled ones are zero, `masks_ok` when each filled mask frame
 //!   encodes seq - 1 or is all zero (counted in `mask_zero`) and the unfilled ones are zero.
+//! - `gaze_peer drift DOMAIN SIDE FRAMES DX DY`: acts as gaze service and segmenter for an
+//!   operator who fixates one slowly moving vessel through a tracker that is off by `[DX, DY]`
+//!   px: for seq 1, 2, ... publishes the heatmap of `seq` (a Gaussian at the vessel's centre
+//!   plus the offset), then the vessel map of `seq` (a disc at the centre), waits for the
+//!   window of `seq` and prints `drift seq=S gaze=X,Y vessel=X,Y`: the centroid of the window's
+//!   newest gaze frame and the vessel's centre, px.
 
 use russ_core::{Trace, monotonic_ns};
 use russ_ipc::{Domain, Ipc, Shape, channels};
@@ -32,6 +38,13 @@ fn main() {
         "heatmaps" => print_heatmaps(&ipc, number(3)),
         "feed" => feed(&ipc, number(3), number(4)),
         "windows" => check_windows(&ipc, number(3), number(4)),
+        "drift" => {
+            let offset: Vec<f32> = args[5..7]
+                .iter()
+                .map(|a| a.parse().expect("offset"))
+                .collect();
+            feed_offset_gaze(&ipc, number(3), number(4), [offset[0], offset[1]]);
+        }
         other => panic!("unknown mode {other}"),
     }
 }
@@ -176,5 +189,71 @@ fn check_windows(ipc: &Ipc, side: u32, frames: u32) {
             );
         }
         windows.wait(Duration::from_millis(50));
+    }
+}
+
+fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2]) {
+    let heatmaps = ipc
+        .publisher::<channels::GazeHeatmaps>(Shape::image(side, side))
+        .expect("heatmaps");
+    let maps = ipc
+        .publisher::<channels::VesselMaps>(Shape::image(side, side))
+        .expect("vessel maps");
+    let windows = ipc
+        .subscriber::<channels::HistoryWindows>(window_shape(side, frames))
+        .expect("windows");
+    let s = side as usize;
+    let frame_len = s * s;
+    let centre = |seq: u64| [s as f32 * 0.4 + (seq % 200) as f32 * 0.005, s as f32 * 0.5];
+    for seq in 1u64.. {
+        let c = centre(seq);
+        heatmaps
+            .publish(|h, heatmap| {
+                h.trace = Trace::new(seq, monotonic_ns());
+                h.width = side;
+                h.height = side;
+                for (i, v) in heatmap.iter_mut().enumerate() {
+                    let dx = (i % s) as f32 + 0.5 - c[0] - offset[0];
+                    let dy = (i / s) as f32 + 0.5 - c[1] - offset[1];
+                    *v = (-(dx * dx + dy * dy) / 2.0).exp();
+                }
+            })
+            .expect("publish heatmap");
+        maps.publish(|h, map| {
+            h.trace = Trace::new(seq, monotonic_ns());
+            h.width = side;
+            h.height = side;
+            for (i, v) in map.iter_mut().enumerate() {
+                let dx = (i % s) as f32 + 0.5 - c[0];
+                let dy = (i / s) as f32 + 0.5 - c[1];
+                *v = u8::from(dx * dx + dy * dy <= 2.25);
+            }
+        })
+        .expect("publish vessel map");
+        let deadline = Instant::now() + Duration::from_millis(200);
+        'wait: while Instant::now() < deadline {
+            while let Some(w) = windows.receive().expect("receive window") {
+                if w.header().trace.seq < seq {
+                    continue;
+                }
+                let newest = &w.payload()[(frames as usize - 1) * frame_len..][..frame_len];
+                let (mut m, mut x, mut y) = (0.0f32, 0.0f32, 0.0f32);
+                for (i, &v) in newest.iter().enumerate() {
+                    m += v;
+                    x += v * ((i % s) as f32 + 0.5);
+                    y += v * ((i / s) as f32 + 0.5);
+                }
+                println!(
+                    "drift seq={seq} gaze={:.2},{:.2} vessel={:.2},{:.2}",
+                    x / m,
+                    y / m,
+                    c[0],
+                    c[1]
+                );
+                break 'wait;
+            }
+            windows.wait(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(3));
     }
 }

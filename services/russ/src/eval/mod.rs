@@ -54,6 +54,8 @@ pub enum EvalError {
     #[error(transparent)]
     Vision(#[from] russ_vision::VisionError),
     #[error(transparent)]
+    Drift(#[from] russ_perception::drift::DriftError),
+    #[error(transparent)]
     Sim(#[from] russ_sim::SimError),
 }
 

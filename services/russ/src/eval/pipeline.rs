@@ -7,6 +7,7 @@ use super::EvalError;
 use super::data::{RealFrame, SimSweep};
 use russ_infer::{Manifest, Model, ModelEntry, ModelRole, Runtime, Variant};
 use russ_perception::SegmenterMode;
+use russ_perception::drift::GazeDriftCorrector;
 use russ_perception::estimator::{
     AttentionEstimator, EstimatorSizes, HeuristicEstimator, ModelEstimator,
 };
@@ -148,6 +149,19 @@ impl Models {
     }
 
     /// The history service's window assembler for the estimator's sizes.
+    pub fn drift_corrector(&self) -> Result<GazeDriftCorrector, EvalError> {
+        Ok(GazeDriftCorrector::new(
+            &self.config.history.drift_correction,
+            self.estimator_sizes.side,
+            self.seg_side,
+        )?)
+    }
+
+    /// Frames between the segmenter's vessel maps (`models.vessel_map_every_frames`; 0: none).
+    pub fn vessel_map_every_frames(&self) -> usize {
+        self.config.models.vessel_map_every_frames as usize
+    }
+
     pub fn window_assembler(&self) -> Result<WindowAssembler, EvalError> {
         let s = self.estimator_sizes;
         Ok(WindowAssembler::new(WindowSizes {
@@ -262,10 +276,12 @@ pub fn gaze_heatmap(
 }
 
 /// Replays recording `r` of `sweep` through time as the live system does: for each frame `t`
-/// the gaze heatmap of `t` and the newest earlier mask go into the history window, the
+/// the gaze heatmap of `t` and the newest earlier mask go into the history window (its gaze
+/// moved by the drift correction's offset), the
 /// estimator turns the window into attention, the segmenter segments frame `t` with it and its
 /// mask is fed back. `on_frame(t, attention, mask)` sees every frame, with the attention the
-/// segmenter used.
+/// segmenter used. Every `models.vessel_map_every_frames` the segmenter also segments the
+/// frame with no attention, after its mask, and the drift correction votes with that map.
 ///
 /// With an attention lag of `k` frames the segmenter segments frame `t` with the attention of
 /// frame `t - k` (all zeros before that), as the live segmenter does with
@@ -274,6 +290,11 @@ pub struct Replay {
     /// An empty assembler, copied at the start of every recording.
     empty: WindowAssembler,
     assembler: WindowAssembler,
+    /// A fresh corrector, copied at the start of every recording.
+    empty_drift: GazeDriftCorrector,
+    drift: GazeDriftCorrector,
+    vessel_map_every_frames: usize,
+    vessel_map: Vec<u8>,
     window: Vec<f32>,
     gaze: Vec<f32>,
     gaze_scratch: Vec<f32>,
@@ -290,10 +311,15 @@ impl Replay {
         let assembler = models.window_assembler()?;
         let s = models.estimator_sizes;
         let map_len = models.seg_side * models.seg_side;
+        let drift = models.drift_corrector()?;
         Ok(Replay {
             window: vec![0.0; assembler.window_len()],
             empty: assembler.clone(),
             assembler,
+            empty_drift: drift.clone(),
+            drift,
+            vessel_map_every_frames: models.vessel_map_every_frames(),
+            vessel_map: vec![0; map_len],
             gaze: vec![0.0; s.side * s.side],
             gaze_scratch: Vec::new(),
             attention: vec![vec![0.0; map_len]; attention_lag_frames + 1],
@@ -314,6 +340,7 @@ impl Replay {
         mut on_frame: impl FnMut(usize, &[f32], &[u8]),
     ) -> Result<(), EvalError> {
         self.assembler.clone_from(&self.empty);
+        self.drift.clone_from(&self.empty_drift);
         for t in 0..sweep.len() {
             gaze_heatmap(
                 sweep,
@@ -323,8 +350,11 @@ impl Replay {
                 &mut self.gaze_scratch,
                 &mut self.gaze,
             )?;
+            self.drift.observe_gaze(t as u64, &self.gaze)?;
             self.assembler.add_heatmap(t as u64, &self.gaze)?;
             self.assembler.write_window(&mut self.window)?;
+            let gaze_frames = self.window.len() / 2;
+            self.drift.correct_frames(&mut self.window[..gaze_frames])?;
             let ring = self.attention.len();
             estimator.estimate(&self.window, &mut self.attention[t % ring])?;
             let lag = ring - 1;
@@ -340,6 +370,11 @@ impl Replay {
             segmenter.segment(frame, spacing_mm, Some(attention), &mut self.mask)?;
             self.assembler.add_mask(t as u64, &self.mask)?;
             on_frame(t, attention, &self.mask);
+            let every = self.vessel_map_every_frames;
+            if every > 0 && t % every == 0 {
+                segmenter.segment(frame, spacing_mm, None, &mut self.vessel_map)?;
+                self.drift.observe_vessels(t as u64, &self.vessel_map)?;
+            }
         }
         Ok(())
     }

@@ -1,0 +1,595 @@
+//! Online correction of the eye tracker's systematic calibration error (drift correction).
+//!
+//! A tracker calibrated once at the start of a scan is off by 0.5-1 degree under good
+//! conditions and by more as the operator moves (docs/ARCHITECTURE.md, Gaze drift correction).
+//! At the operator's viewing distance 1.5 degrees put the gaze about 3.5 mm beside the vessel
+//! looked at, farther than a forearm vessel's radius, and the gaze-guided segmenter then finds
+//! nothing near the gaze. But the operator fixates vessels: paired with the vessels the
+//! segmenter finds without any attention (an all-zero heatmap segments every vessel), each
+//! fixation says where the gaze would have to be moved to lie on one of them.
+//!
+//! [`GazeDriftCorrector`] is a Hough vote over those moves. Every fixation frame `g` and every
+//! vessel pixel `p` of the same frame within `max_offset_px` of it vote for the offset `g - p`;
+//! the votes fade with a time constant of `memory_frames`. A fixation on the intended vessel,
+//! a glance at another vessel and the next fixation on either all vote for the one offset the
+//! tracker adds to every sample, while the offsets to the vessels not looked at vary with the
+//! scene and spread out. The correction is the votes' peak, weighted by a wide prior towards
+//! zero (of two equally supported offsets the smaller is the likelier calibration error) and
+//! refined to subpixel by mean shift on the votes. Every history window's gaze frames are then
+//! moved by minus that offset, so the estimator and the segmenter see the gaze where the
+//! operator looks. Until `min_fixations` fixations have voted the offset is
+//! zero: no evidence, no correction.
+//!
+//! A frame counts as a fixation when its heatmap has mass and its centroid moved at most
+//! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
+//! several pixels a frame, a fixation by the tracker noise).
+
+use crate::config::DriftCorrectionParams;
+
+/// Why the drift correction could not start or refused a heatmap or map.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DriftError {
+    #[error("drift correction: the {what} side is 0 px")]
+    EmptySide { what: &'static str },
+    #[error("drift correction: gaze frames of {got} values are no whole frames of {frame}")]
+    FramesLength { frame: usize, got: usize },
+    #[error("drift correction: {what} of sequence {seq} has {got} values, expected {expected}")]
+    Length {
+        what: &'static str,
+        seq: u64,
+        expected: usize,
+        got: usize,
+    },
+}
+
+/// Frames whose fixation centroid is remembered for pairing with a later vessel map: the map
+/// of a frame comes after its heatmap, a frame or two later when the segmenter is behind.
+const FIXATION_SLOTS: usize = 8;
+
+/// Radius of the mean-shift window that finds the centre of the votes' peak, px of the
+/// heatmap: about a vessel's radius plus the spread of landing points (1.5 mm).
+const MODE_WINDOW_PX: f32 = 2.5;
+
+/// Most mean-shift steps per update (it converges in two or three).
+const MODE_SHIFT_STEPS: usize = 8;
+
+/// The gaze of one frame, in px of the vessel map.
+#[derive(Debug, Clone, Copy)]
+struct Fixation {
+    seq: u64,
+    centroid: [f32; 2],
+}
+
+/// See the module doc. Allocates only in `new`.
+#[derive(Debug, Clone)]
+pub struct GazeDriftCorrector {
+    params: DriftCorrectionParams,
+    heatmap_side: usize,
+    map_side: usize,
+    /// Vessel-map px per heatmap px.
+    scale: f32,
+    /// Vote radius, px of the vessel map.
+    radius: i32,
+    /// Votes for the offsets `-radius..=radius` on both axes, row major (`dy` rows).
+    votes: Vec<f32>,
+    /// The prior's weight per offset, same layout.
+    prior: Vec<f32>,
+    /// Fixations voted so far, faded as the votes are.
+    evidence: f32,
+    /// Sequence number of the last vote, for the fading.
+    last_vote_seq: Option<u64>,
+    /// The previous heatmap's centroid (heatmap px) and sequence number.
+    previous: Option<(u64, [f32; 2])>,
+    fixations: [Option<Fixation>; FIXATION_SLOTS],
+    next_slot: usize,
+    /// The current correction, px of the heatmap, `[x, y]`: the gaze is moved by minus this.
+    offset: [f32; 2],
+    /// One heatmap, for moving frames in place.
+    scratch: Vec<f32>,
+    counters: DriftCounters,
+}
+
+/// What the corrector counts, for the history's report.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DriftCounters {
+    /// Heatmaps taken as fixations.
+    pub fixations: u64,
+    /// Vessel maps received.
+    pub vessel_maps: u64,
+    /// Vessel maps paired with a fixation of their frame and voted with.
+    pub votes: u64,
+}
+
+impl GazeDriftCorrector {
+    /// A corrector for gaze heatmaps of `heatmap_side` px and vessel maps of `map_side` px
+    /// (both square, covering the same image).
+    pub fn new(
+        params: &DriftCorrectionParams,
+        heatmap_side: usize,
+        map_side: usize,
+    ) -> Result<Self, DriftError> {
+        for (what, side) in [("gaze heatmap", heatmap_side), ("vessel map", map_side)] {
+            if side == 0 {
+                return Err(DriftError::EmptySide { what });
+            }
+        }
+        let scale = map_side as f32 / heatmap_side as f32;
+        let radius = (params.max_offset_px * scale).ceil() as i32;
+        let n = (2 * radius + 1) as usize;
+        // A prior of one standard deviation at the largest offset: it only decides between
+        // offsets of similar support.
+        let sigma = (radius as f32).max(1.0);
+        let prior = (0..n * n)
+            .map(|i| {
+                let dx = (i % n) as f32 - radius as f32;
+                let dy = (i / n) as f32 - radius as f32;
+                (-(dx * dx + dy * dy) / (2.0 * sigma * sigma)).exp()
+            })
+            .collect();
+        Ok(GazeDriftCorrector {
+            params: params.clone(),
+            heatmap_side,
+            map_side,
+            scale,
+            radius,
+            votes: vec![0.0; n * n],
+            prior,
+            evidence: 0.0,
+            last_vote_seq: None,
+            previous: None,
+            fixations: [None; FIXATION_SLOTS],
+            next_slot: 0,
+            offset: [0.0; 2],
+            scratch: vec![0.0; heatmap_side * heatmap_side],
+            counters: DriftCounters::default(),
+        })
+    }
+
+    /// The correction in force, px of the heatmap, `[x, y]`: the tracker's estimated offset.
+    pub fn offset_px(&self) -> [f32; 2] {
+        self.offset
+    }
+
+    pub fn counters(&self) -> DriftCounters {
+        self.counters
+    }
+
+    /// Forgets everything (a new scan, a recalibrated tracker).
+    pub fn reset(&mut self) {
+        self.votes.fill(0.0);
+        self.evidence = 0.0;
+        self.last_vote_seq = None;
+        self.previous = None;
+        self.fixations = [None; FIXATION_SLOTS];
+        self.offset = [0.0; 2];
+    }
+
+    /// Takes the raw heatmap of frame `seq` (`heatmap_side^2`) and remembers it when it is a
+    /// fixation.
+    pub fn observe_gaze(&mut self, seq: u64, heatmap: &[f32]) -> Result<(), DriftError> {
+        let n = self.heatmap_side * self.heatmap_side;
+        if heatmap.len() != n {
+            return Err(DriftError::Length {
+                what: "gaze heatmap",
+                seq,
+                expected: n,
+                got: heatmap.len(),
+            });
+        }
+        if self.params.enabled {
+            self.note_fixation(seq, heatmap);
+        }
+        Ok(())
+    }
+
+    /// Moves every heatmap of `frames` (whole `heatmap_side^2` frames, the gaze half of a
+    /// history window) by minus the current offset, in place (bilinear, zero outside). The
+    /// whole window moves with the newest offset, so that a correction never shows the
+    /// estimator a jump of the gaze that the operator did not make.
+    pub fn correct_frames(&mut self, frames: &mut [f32]) -> Result<(), DriftError> {
+        let n = self.heatmap_side * self.heatmap_side;
+        if !frames.len().is_multiple_of(n) {
+            return Err(DriftError::FramesLength {
+                frame: n,
+                got: frames.len(),
+            });
+        }
+        if self.offset == [0.0, 0.0] {
+            return Ok(());
+        }
+        for frame in frames.chunks_exact_mut(n) {
+            self.scratch.copy_from_slice(frame);
+            translate_bilinear(&self.scratch, self.heatmap_side, self.offset, frame);
+        }
+        Ok(())
+    }
+
+    /// Takes the vessel map of frame `seq` (`map_side^2`, non-zero = vessel: the segmenter's
+    /// mask for an all-zero attention) and, when that frame's gaze was a fixation, votes and
+    /// updates the offset.
+    pub fn observe_vessels(&mut self, seq: u64, map: &[u8]) -> Result<(), DriftError> {
+        let n = self.map_side * self.map_side;
+        if map.len() != n {
+            return Err(DriftError::Length {
+                what: "vessel map",
+                seq,
+                expected: n,
+                got: map.len(),
+            });
+        }
+        if !self.params.enabled {
+            return Ok(());
+        }
+        self.counters.vessel_maps += 1;
+        let Some(fixation) = self.fixations.iter().flatten().find(|f| f.seq == seq) else {
+            return Ok(());
+        };
+        let g = fixation.centroid;
+        let fade = match self.last_vote_seq {
+            Some(last) if seq > last => {
+                (-((seq - last) as f32) / self.params.memory_frames as f32).exp()
+            }
+            _ => 1.0,
+        };
+        if fade < 1.0 {
+            self.votes.iter_mut().for_each(|v| *v *= fade);
+            self.evidence *= fade;
+        }
+        self.last_vote_seq = Some(seq);
+        let (r, side) = (self.radius, self.map_side as i32);
+        let w = (2 * r + 1) as usize;
+        // Pixel `(gx - dx, gy - dy)` lies at exactly the offset `(dx + fx, dy + fy)` from the
+        // gaze: its vote is shared bilinearly between the four bins around that offset.
+        let (bx, by) = (g[0] - 0.5, g[1] - 0.5);
+        let (gx, gy) = (bx.floor() as i32, by.floor() as i32);
+        let (fx, fy) = (bx - bx.floor(), by - by.floor());
+        let mut any = false;
+        for dy in -r..=r {
+            let py = gy - dy;
+            if !(0..side).contains(&py) {
+                continue;
+            }
+            for dx in -r..=r {
+                let px = gx - dx;
+                if !(0..side).contains(&px) || map[(py * side + px) as usize] == 0 {
+                    continue;
+                }
+                any = true;
+                for (ox, wx) in [(0, 1.0 - fx), (1, fx)] {
+                    for (oy, wy) in [(0, 1.0 - fy), (1, fy)] {
+                        let (vx, vy) = (dx + ox, dy + oy);
+                        if vx <= r && vy <= r {
+                            self.votes[(vy + r) as usize * w + (vx + r) as usize] += wx * wy;
+                        }
+                    }
+                }
+            }
+        }
+        if any {
+            self.evidence += 1.0;
+            self.counters.votes += 1;
+        }
+        if self.evidence >= self.params.min_fixations as f32 {
+            self.offset = self.peak();
+        }
+        Ok(())
+    }
+
+    /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
+    /// `max_step_px` since the previous frame.
+    fn note_fixation(&mut self, seq: u64, heatmap: &[f32]) {
+        let Some(centroid) = centroid(heatmap, self.heatmap_side) else {
+            self.previous = None;
+            return;
+        };
+        let steady = self.previous.is_some_and(|(prev_seq, prev)| {
+            prev_seq + 1 == seq && {
+                let (dx, dy) = (centroid[0] - prev[0], centroid[1] - prev[1]);
+                (dx * dx + dy * dy).sqrt() <= self.params.max_step_px
+            }
+        });
+        self.previous = Some((seq, centroid));
+        if steady {
+            self.fixations[self.next_slot] = Some(Fixation {
+                seq,
+                centroid: [centroid[0] * self.scale, centroid[1] * self.scale],
+            });
+            self.next_slot = (self.next_slot + 1) % FIXATION_SLOTS;
+            self.counters.fixations += 1;
+        }
+    }
+
+    /// The votes' mode, in px of the heatmap: the prior-weighted peak, then mean shift with
+    /// the unweighted votes (a flat window of [`MODE_WINDOW_PX`]) to the centre of the
+    /// plateau it lies on (one vessel's votes are a disc of offsets; the prior alone would
+    /// pull the peak to the disc's edge nearest zero).
+    fn peak(&self) -> [f32; 2] {
+        let r = self.radius;
+        let w = (2 * r + 1) as usize;
+        let best = (0..self.votes.len())
+            .max_by(|&a, &b| {
+                (self.votes[a] * self.prior[a]).total_cmp(&(self.votes[b] * self.prior[b]))
+            })
+            .expect("at least one offset");
+        let mut at = [(best % w) as f32, (best / w) as f32];
+        let h = MODE_WINDOW_PX * self.scale;
+        for _ in 0..MODE_SHIFT_STEPS {
+            let (mut sum, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32);
+            let (x0, x1) = (
+                (at[0] - h).ceil().max(0.0),
+                (at[0] + h).floor().min(2.0 * r as f32),
+            );
+            let (y0, y1) = (
+                (at[1] - h).ceil().max(0.0),
+                (at[1] + h).floor().min(2.0 * r as f32),
+            );
+            for y in y0 as usize..=y1 as usize {
+                for x in x0 as usize..=x1 as usize {
+                    let (dx, dy) = (x as f32 - at[0], y as f32 - at[1]);
+                    if dx * dx + dy * dy <= h * h {
+                        let v = self.votes[y * w + x];
+                        sum += v;
+                        sx += v * x as f32;
+                        sy += v * y as f32;
+                    }
+                }
+            }
+            if sum <= 0.0 {
+                break;
+            }
+            let next = [sx / sum, sy / sum];
+            let moved = (next[0] - at[0]).abs() + (next[1] - at[1]).abs();
+            at = next;
+            if moved < 0.01 {
+                break;
+            }
+        }
+        [
+            (at[0] - r as f32) / self.scale,
+            (at[1] - r as f32) / self.scale,
+        ]
+    }
+}
+
+/// The mass-weighted centroid of a square heatmap, px (pixel centres at +0.5), or `None`
+/// when it has no mass.
+fn centroid(heatmap: &[f32], side: usize) -> Option<[f32; 2]> {
+    let (mut m, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
+    for (i, &v) in heatmap.iter().enumerate() {
+        if v > 0.0 {
+            let v = f64::from(v);
+            m += v;
+            sx += v * ((i % side) as f64 + 0.5);
+            sy += v * ((i / side) as f64 + 0.5);
+        }
+    }
+    (m > 0.0).then(|| [(sx / m) as f32, (sy / m) as f32])
+}
+
+/// `out(x, y) = src(x + offset[0], y + offset[1])`, bilinear, zero outside the image.
+fn translate_bilinear(src: &[f32], side: usize, offset: [f32; 2], out: &mut [f32]) {
+    let (ox, oy) = (offset[0].floor(), offset[1].floor());
+    let (fx, fy) = (offset[0] - ox, offset[1] - oy);
+    let (ox, oy) = (ox as i64, oy as i64);
+    let s = side as i64;
+    let at = |x: i64, y: i64| -> f32 {
+        if (0..s).contains(&x) && (0..s).contains(&y) {
+            src[(y * s + x) as usize]
+        } else {
+            0.0
+        }
+    };
+    for y in 0..s {
+        for x in 0..s {
+            let (x0, y0) = (x + ox, y + oy);
+            let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
+            let bottom = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
+            out[(y * s + x) as usize] = top * (1.0 - fy) + bottom * fy;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEATMAP: usize = 32;
+    const MAP: usize = 64;
+
+    /// A gaze heatmap: a Gaussian of sigma 1.5 px at `at` (heatmap px).
+    fn gaze(at: [f32; 2]) -> Vec<f32> {
+        (0..HEATMAP * HEATMAP)
+            .map(|i| {
+                let dx = (i % HEATMAP) as f32 + 0.5 - at[0];
+                let dy = (i / HEATMAP) as f32 + 0.5 - at[1];
+                (-(dx * dx + dy * dy) / (2.0 * 1.5 * 1.5)).exp()
+            })
+            .collect()
+    }
+
+    /// A vessel map with discs of `radius` map px at `centres` (map px).
+    fn vessels(centres: &[[f32; 2]], radius: f32) -> Vec<u8> {
+        (0..MAP * MAP)
+            .map(|i| {
+                let (x, y) = ((i % MAP) as f32 + 0.5, (i / MAP) as f32 + 0.5);
+                u8::from(centres.iter().any(|c| {
+                    let (dx, dy) = (x - c[0], y - c[1]);
+                    dx * dx + dy * dy <= radius * radius
+                }))
+            })
+            .collect()
+    }
+
+    /// A small deterministic jitter in [-0.5, 0.5).
+    fn jitter(k: u64) -> f32 {
+        let z = k.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40;
+        (z as f32 / (1u64 << 24) as f32) - 0.5
+    }
+
+    /// Runs `frames` frames of an operator who fixates, for 10 frames each, the vessels of a
+    /// slowly moving two-vessel scene in turn (the first one 3 fixations of 4, a glance at
+    /// the second every 4th), seen with a tracker offset of `offset` heatmap px. Returns the
+    /// corrector and the last corrected heatmap's centroid against the vessel looked at.
+    fn scan(
+        params: &DriftCorrectionParams,
+        offset: [f32; 2],
+        frames: u64,
+        with_maps: bool,
+    ) -> (GazeDriftCorrector, [f32; 2], [f32; 2]) {
+        let mut c = GazeDriftCorrector::new(params, HEATMAP, MAP).unwrap();
+        let mut out = vec![0.0; HEATMAP * HEATMAP];
+        let (mut seen, mut looked) = ([0.0; 2], [0.0; 2]);
+        for seq in 0..frames {
+            let drift = seq as f32 * 0.01;
+            let centres = [[20.0 + drift, 18.0], [42.0 - drift, 40.0 + drift]];
+            let fixation = seq / 10;
+            let target = centres[usize::from(fixation % 4 == 3)];
+            // The gaze in heatmap px: the vessel's centre, a landing point per fixation, the
+            // tracker's offset.
+            let at = [
+                target[0] / 2.0 + jitter(fixation) + offset[0],
+                target[1] / 2.0 + jitter(fixation + 7) + offset[1],
+            ];
+            out.copy_from_slice(&gaze(at));
+            c.observe_gaze(seq, &out).unwrap();
+            c.correct_frames(&mut out).unwrap();
+            if with_maps {
+                c.observe_vessels(seq, &vessels(&centres, 3.0)).unwrap();
+            }
+            seen = centroid(&out, HEATMAP).unwrap();
+            looked = [target[0] / 2.0, target[1] / 2.0];
+        }
+        (c, seen, looked)
+    }
+
+    fn distance(a: [f32; 2], b: [f32; 2]) -> f32 {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+    }
+
+    #[test]
+    fn a_constant_tracker_offset_is_found_and_the_gaze_moved_back_onto_the_vessel() {
+        let params = DriftCorrectionParams::default();
+        for offset in [[3.0, 2.0], [-4.0, 1.5], [0.0, -5.0], [0.0, 0.0]] {
+            let (c, seen, looked) = scan(&params, offset, 600, true);
+            let found = c.offset_px();
+            assert!(
+                distance(found, offset) < 0.6,
+                "offset {offset:?}: found {found:?}"
+            );
+            assert!(
+                distance(seen, looked) < 1.0,
+                "offset {offset:?}: gaze at {seen:?}, vessel at {looked:?}"
+            );
+            assert!(c.counters().votes > 50, "{:?}", c.counters());
+        }
+    }
+
+    #[test]
+    fn without_vessel_maps_or_enough_fixations_the_gaze_is_not_moved() {
+        let params = DriftCorrectionParams::default();
+        let (c, seen, looked) = scan(&params, [3.0, 2.0], 300, false);
+        assert_eq!(c.offset_px(), [0.0, 0.0]);
+        assert!(distance(seen, [looked[0] + 3.0, looked[1] + 2.0]) < 1.0);
+        // 5 frames hold fewer fixations than `min_fixations`.
+        let (c, _, _) = scan(&params, [3.0, 2.0], 5, true);
+        assert_eq!(c.offset_px(), [0.0, 0.0], "{:?}", c.counters());
+    }
+
+    #[test]
+    fn disabled_correction_copies_every_heatmap_and_never_votes() {
+        let params = DriftCorrectionParams {
+            enabled: false,
+            ..DriftCorrectionParams::default()
+        };
+        let (c, seen, looked) = scan(&params, [3.0, 2.0], 300, true);
+        assert_eq!(c.offset_px(), [0.0, 0.0]);
+        assert_eq!(c.counters(), DriftCounters::default());
+        assert!(distance(seen, [looked[0] + 3.0, looked[1] + 2.0]) < 1.0);
+    }
+
+    #[test]
+    fn saccade_frames_do_not_vote() {
+        let params = DriftCorrectionParams::default();
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let map = vessels(&[[20.0, 18.0]], 3.0);
+        for seq in 0..100u64 {
+            // Every frame 4 px from the last: a saccade, never a fixation.
+            let x = if seq % 2 == 0 { 8.0 } else { 12.0 };
+            c.observe_gaze(seq, &gaze([x, 9.0])).unwrap();
+            c.observe_vessels(seq, &map).unwrap();
+        }
+        let counters = c.counters();
+        assert_eq!((counters.fixations, counters.votes), (0, 0), "{counters:?}");
+        assert_eq!(counters.vessel_maps, 100);
+    }
+
+    #[test]
+    fn an_empty_heatmap_is_no_fixation() {
+        let mut c =
+            GazeDriftCorrector::new(&DriftCorrectionParams::default(), HEATMAP, MAP).unwrap();
+        for seq in 0..5 {
+            c.observe_gaze(seq, &vec![0.0; HEATMAP * HEATMAP]).unwrap();
+        }
+        assert_eq!(c.counters().fixations, 0);
+    }
+
+    #[test]
+    fn every_frame_of_a_window_moves_by_the_offset() {
+        let params = DriftCorrectionParams::default();
+        let (mut c, _, _) = scan(&params, [3.0, 2.0], 600, true);
+        let offset = c.offset_px();
+        let (a, b) = (gaze([10.0, 9.0]), gaze([20.0, 14.0]));
+        let mut window = [a, b].concat();
+        c.correct_frames(&mut window).unwrap();
+        let n = HEATMAP * HEATMAP;
+        for (k, at) in [[10.0, 9.0], [20.0, 14.0]].into_iter().enumerate() {
+            let moved = centroid(&window[k * n..][..n], HEATMAP).unwrap();
+            let expected = [at[0] - offset[0], at[1] - offset[1]];
+            assert!(distance(moved, expected) < 0.05, "frame {k}: {moved:?}");
+        }
+        assert_eq!(
+            c.correct_frames(&mut window[..n + 3]).unwrap_err(),
+            DriftError::FramesLength {
+                frame: n,
+                got: n + 3
+            }
+        );
+    }
+
+    #[test]
+    fn wrong_sizes_are_refused_by_name() {
+        let params = DriftCorrectionParams::default();
+        assert_eq!(
+            GazeDriftCorrector::new(&params, 0, MAP).unwrap_err(),
+            DriftError::EmptySide {
+                what: "gaze heatmap"
+            }
+        );
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let err = c.observe_gaze(4, &[0.0; 10]).unwrap_err();
+        assert_eq!(
+            err,
+            DriftError::Length {
+                what: "gaze heatmap",
+                seq: 4,
+                expected: HEATMAP * HEATMAP,
+                got: 10
+            }
+        );
+        let err = c.observe_vessels(5, &[0; 7]).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("vessel map of sequence 5 has 7 values"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn translation_moves_the_centroid_by_minus_the_offset() {
+        let src = gaze([15.0, 12.0]);
+        let mut out = vec![0.0; HEATMAP * HEATMAP];
+        translate_bilinear(&src, HEATMAP, [2.5, -1.25], &mut out);
+        let c = centroid(&out, HEATMAP).unwrap();
+        assert!(distance(c, [12.5, 13.25]) < 0.05, "{c:?}");
+    }
+}
