@@ -331,15 +331,18 @@ impl Default for HistorySection {
 pub struct DriftCorrectionParams {
     /// Correct the gaze at all. Default true (with no vessel maps it never moves the gaze).
     pub enabled: bool,
-    /// Largest offset corrected, px. Default 9 (5.4 mm, about 2.3 degrees at 550 mm: beyond
-    /// any calibration worth keeping, and under half the distance between two vessels).
+    /// Largest offset corrected, px. Default 9 (5.4 mm in the simulated image, about 2.3
+    /// degrees on the simulated screen: beyond any calibration worth keeping, and under half
+    /// the distance between two vessels).
     pub max_offset_px: f32,
     /// Frames over which old votes fade to 1/e. Default 600 (20 s at 30 fps: a calibration
     /// error drifts over minutes, and a scan's scene changes within seconds).
     pub memory_frames: u32,
-    /// Fixation frames that must have voted before the first correction. Default 5 (about
-    /// 0.6 s of vessel maps every 3rd frame, one or two fixations: every frame uncorrected is
-    /// a frame segmented beside the vessel, and the later votes outweigh a wrong start).
+    /// Fixation frames that must have voted before the first correction. Default 30 (about
+    /// 3 s of vessel maps every 3rd frame). Fewer correct a large offset sooner, but a
+    /// correction from a few fixations can be wrong, and a wrong one moves the gaze onto
+    /// another vessel: with 5, a noisy tracker's deep-vessel Dice fell from 0.899 to 0.825
+    /// (models/README.md, Evaluation).
     pub min_fixations: u32,
     /// Largest move of the gaze centroid from one frame to the next that is still a fixation,
     /// px. Default 1.5 (a saccade moves it by several px a frame).
@@ -352,7 +355,7 @@ impl Default for DriftCorrectionParams {
             enabled: true,
             max_offset_px: 9.0,
             memory_frames: 600,
-            min_fixations: 5,
+            min_fixations: 30,
             max_step_px: 1.5,
         }
     }

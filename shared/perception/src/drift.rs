@@ -17,8 +17,8 @@
 //! zero (of two equally supported offsets the smaller is the likelier calibration error) and
 //! refined to subpixel by mean shift on the votes. Every history window's gaze frames are then
 //! moved by minus that offset, so the estimator and the segmenter see the gaze where the
-//! operator looks. Until `min_fixations` fixations have voted the offset is
-//! zero: no evidence, no correction.
+//! operator looks. Until `min_fixations` fixation frames have voted the offset is zero: no
+//! evidence, no correction.
 //!
 //! A frame counts as a fixation when its heatmap has mass and its centroid moved at most
 //! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
@@ -74,7 +74,7 @@ pub struct GazeDriftCorrector {
     votes: Vec<f32>,
     /// The prior's weight per offset, same layout.
     prior: Vec<f32>,
-    /// Fixations voted so far, faded as the votes are.
+    /// Fixation frames voted so far, faded as the votes are.
     evidence: f32,
     /// Sequence number of the last vote, for the fading.
     last_vote_seq: Option<u64>,
@@ -92,7 +92,7 @@ pub struct GazeDriftCorrector {
 /// What the corrector counts, for the history's report.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct DriftCounters {
-    /// Heatmaps taken as fixations.
+    /// Heatmaps taken as fixation frames.
     pub fixations: u64,
     /// Vessel maps received.
     pub vessel_maps: u64,
@@ -490,8 +490,8 @@ mod tests {
         let (c, seen, looked) = scan(&params, [3.0, 2.0], 300, false);
         assert_eq!(c.offset_px(), [0.0, 0.0]);
         assert!(distance(seen, [looked[0] + 3.0, looked[1] + 2.0]) < 1.0);
-        // 5 frames hold fewer fixations than `min_fixations`.
-        let (c, _, _) = scan(&params, [3.0, 2.0], 5, true);
+        // 25 frames hold fewer fixation frames than `min_fixations`.
+        let (c, _, _) = scan(&params, [3.0, 2.0], 25, true);
         assert_eq!(c.offset_px(), [0.0, 0.0], "{:?}", c.counters());
     }
 

@@ -241,8 +241,15 @@ fn sweep_name(sweep: &SimSweep) -> String {
     format!("v{:03}/s{:02}", sweep.volunteer, sweep.sweep)
 }
 
-fn sim_info(data: &Path, holdout: Vec<usize>, frame_stride: usize, common: &CommonArgs) -> SimInfo {
+fn sim_info(
+    models: &Models,
+    data: &Path,
+    holdout: Vec<usize>,
+    frame_stride: usize,
+    common: &CommonArgs,
+) -> SimInfo {
     SimInfo {
+        drift_correction: models.drift_description(),
         operator_profile: common
             .operator_profile
             .clone()
@@ -341,7 +348,13 @@ fn eval_sim_seg(
 ) -> Result<SimInfo, EvalError> {
     let index = SimIndex::open(data)?;
     let held_out = held_out_sweeps(&index, &args.common)?;
-    let mut info = sim_info(data, held_out.volunteers, args.frame_stride, &args.common);
+    let mut info = sim_info(
+        models,
+        data,
+        held_out.volunteers,
+        args.frame_stride,
+        &args.common,
+    );
     let operator = args.common.operator()?;
     let side = models.seg_side;
     let n = side * side;
@@ -534,7 +547,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
     let (models, mut run) = prepare(&args.common, command)?;
     let index = SimIndex::open(&args.data)?;
     let held_out = held_out_sweeps(&index, &args.common)?;
-    let mut info = sim_info(&args.data, held_out.volunteers, 1, &args.common);
+    let mut info = sim_info(&models, &args.data, held_out.volunteers, 1, &args.common);
     let operator = args.common.operator()?;
     let side = models.seg_side;
     let mut pair: Option<SegmenterPair> = None;

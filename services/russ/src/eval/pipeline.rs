@@ -157,6 +157,20 @@ impl Models {
         )?)
     }
 
+    /// The drift correction as the replay runs it, for the reports.
+    pub fn drift_description(&self) -> String {
+        let d = &self.config.history.drift_correction;
+        let every = self.config.models.vessel_map_every_frames;
+        if !d.enabled || every == 0 {
+            return "off".into();
+        }
+        format!(
+            "on (a vessel map every {every} frame(s), {} voting fixation frames before the \
+             first correction, offsets up to {} px)",
+            d.min_fixations, d.max_offset_px
+        )
+    }
+
     /// Frames between the segmenter's vessel maps (`models.vessel_map_every_frames`; 0: none).
     pub fn vessel_map_every_frames(&self) -> usize {
         self.config.models.vessel_map_every_frames as usize

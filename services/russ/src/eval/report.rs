@@ -150,6 +150,8 @@ pub struct SimInfo {
     pub sweeps: Vec<String>,
     pub frame_stride: usize,
     pub recordings: Vec<String>,
+    /// The history's gaze drift correction as replayed (`[history.drift_correction]`).
+    pub drift_correction: String,
     /// Why the gaze rows are empty, when they are.
     pub gaze_missing: Option<String>,
 }
@@ -214,13 +216,14 @@ fn sim_md(run: &RunInfo) -> String {
         let _ = writeln!(
             md,
             "- simulated: `{}`, held-out volunteers {:?} ({}); sweeps {}; every {} frame(s) \
-             scored; operator: {}; recordings {}{}",
+             scored; operator: {}; gaze drift correction: {}; recordings {}{}",
             sim.dataset,
             sim.holdout_volunteers,
             sim.holdout_rule,
             sim.sweeps.join(", "),
             sim.frame_stride,
             sim.operator_profile,
+            sim.drift_correction,
             if sim.recordings.is_empty() {
                 "none".into()
             } else {
