@@ -11,8 +11,10 @@
 //!
 //! Every `models.vessel_map_every_frames` the frame is segmented once more, after its mask
 //! went out, with an all-zero attention, and that map of every vessel goes to the history's
-//! drift correction on `VesselMaps`: off the mask's path, it only delays the next frame when
-//! that one is already waiting.
+//! drift correction on `VesselMaps`. It runs after the mask is published, so it never delays
+//! that mask, but it does delay the next frame whenever the next frame arrives during the
+//! run; on 2 cores that happens often enough to cost budget, which is why `config/sim.toml`
+//! makes no vessel maps (docs/ARCHITECTURE.md, Gaze drift correction).
 //!
 //! The map's gaze presence goes into the mask. While the gaze is silent the target is held on
 //! the vessel nearest the last target found, instead of the one the (uninformed) attention

@@ -154,28 +154,10 @@ impl GazeDriftCorrector {
         self.counters
     }
 
-    /// Forgets everything (a new scan, a recalibrated tracker).
-    pub fn reset(&mut self) {
-        self.votes.fill(0.0);
-        self.evidence = 0.0;
-        self.last_vote_seq = None;
-        self.previous = None;
-        self.fixations = [None; FIXATION_SLOTS];
-        self.offset = [0.0; 2];
-    }
-
     /// Takes the raw heatmap of frame `seq` (`heatmap_side^2`) and remembers it when it is a
     /// fixation.
     pub fn observe_gaze(&mut self, seq: u64, heatmap: &[f32]) -> Result<(), DriftError> {
-        let n = self.heatmap_side * self.heatmap_side;
-        if heatmap.len() != n {
-            return Err(DriftError::Length {
-                what: "gaze heatmap",
-                seq,
-                expected: n,
-                got: heatmap.len(),
-            });
-        }
+        check_length("gaze heatmap", seq, self.heatmap_side, heatmap.len())?;
         if self.params.enabled {
             self.note_fixation(seq, heatmap);
         }
@@ -208,15 +190,7 @@ impl GazeDriftCorrector {
     /// mask for an all-zero attention) and, when that frame's gaze was a fixation, votes and
     /// updates the offset.
     pub fn observe_vessels(&mut self, seq: u64, map: &[u8]) -> Result<(), DriftError> {
-        let n = self.map_side * self.map_side;
-        if map.len() != n {
-            return Err(DriftError::Length {
-                what: "vessel map",
-                seq,
-                expected: n,
-                got: map.len(),
-            });
-        }
+        check_length("vessel map", seq, self.map_side, map.len())?;
         if !self.params.enabled {
             return Ok(());
         }
@@ -348,6 +322,21 @@ impl GazeDriftCorrector {
             (at[0] - r as f32) / self.scale,
             (at[1] - r as f32) / self.scale,
         ]
+    }
+}
+
+/// Refuses a `what` of frame `seq` that is not `side^2` values.
+fn check_length(what: &'static str, seq: u64, side: usize, got: usize) -> Result<(), DriftError> {
+    let expected = side * side;
+    if got == expected {
+        Ok(())
+    } else {
+        Err(DriftError::Length {
+            what,
+            seq,
+            expected,
+            got,
+        })
     }
 }
 
