@@ -156,7 +156,7 @@ fn russ_graph_prints_the_graph_the_docs_show_and_writes_dot() {
     assert!(out.status.success(), "{out:?}");
     let text = String::from_utf8(out.stdout.clone()).unwrap();
     assert!(
-        text.contains("grabber -> russ/frame (B-mode frame) -> gaze, segmenter"),
+        text.contains("grabber -> russ/frame (B-mode frame) -> gaze, segmenter, vessel-map"),
         "{text}"
     );
     assert!(

@@ -360,3 +360,30 @@ fn the_history_moves_an_offset_trackers_gaze_onto_the_vessel_its_vessel_maps_sho
     drop(feed);
     cleanup(&domain);
 }
+
+#[test]
+fn when_the_vessel_maps_stop_the_history_waits_for_one_and_then_keeps_the_correction_it_found() {
+    let domain = unique_domain("maps-stop");
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "");
+    let history = service("russ-history", &config, &domain);
+    let feed = gaze_peer(&["drift", &domain, SIDE, FRAMES, "3", "-2", "120"]);
+    let is_drift = |l: &str| l.starts_with("drift ");
+    // Long after the last map the windows still come, with the gaze still on the vessel.
+    let last = feed.expect_line(WAIT, "a window 100 frames after the last map", |l| {
+        is_drift(l) && field(l, "seq") >= 220
+    });
+    let (g, v) = (point(&last, "gaze"), point(&last, "vessel"));
+    assert!(
+        (g[0] - v[0]).abs() < 0.5 && (g[1] - v[1]).abs() < 0.5,
+        "{last}"
+    );
+    history.signal(libc::SIGTERM);
+    let counters = history.expect_line(WAIT, "final counters", |l| {
+        l.starts_with("history counters:")
+    });
+    // One window waited for the map that never came; the windows after it did not.
+    assert_eq!(field(&counters, "late_vessel_maps"), 1, "{counters}");
+    drop(feed);
+    cleanup(&domain);
+}

@@ -1,5 +1,6 @@
-//! `russ-segmenter` and `russ-estimator` as real processes, each test in its own domain, fed by
-//! the `model_peer` helper (simulated frames and attention maps, synthetic history windows).
+//! `russ-segmenter`, `russ-vessel-map` and `russ-estimator` as real processes, each test in its
+//! own domain, fed by the `model_peer` helper (simulated frames and attention maps, synthetic
+//! history windows).
 //! Needs ONNX Runtime: `export RUSS_ORT_LIB=$(bash scripts/onnxruntime.sh)`.
 
 use russ_tests::{Peer, bin, unique_domain};
@@ -121,6 +122,56 @@ fn frames_whose_header_says_another_size_are_refused_by_name_and_the_rest_segmen
         );
     }
     stop(svc, "russ-segmenter");
+}
+
+#[test]
+fn the_vessel_map_service_maps_every_visible_vessel_of_every_third_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = models_dir().join("manifest.toml");
+    let cfg = config(dir.path(), &manifest, "vessel_map_every_frames = 3");
+    let domain = unique_domain("vmap");
+    let mut svc = service("russ-vessel-map", &cfg, &domain);
+    let feeder = peer(&["frames"], &domain);
+    let mut previous: Option<f64> = None;
+    let mut mapped = 0;
+    while mapped < 4 {
+        let line = feeder.expect_line(WAIT, "a vessel map", |l| l.starts_with("vessel-map "));
+        let seq = field(&line, "seq");
+        assert_eq!(seq % 3.0, 0.0, "a map of a frame not due: {line}");
+        if let Some(previous) = previous {
+            assert_eq!(seq, previous + 3.0, "a due frame without a map: {line}");
+        }
+        previous = Some(seq);
+        let vessels = field(&line, "vessels");
+        if vessels == 0.0 {
+            continue;
+        }
+        // An all-zero attention segments every vessel, the one a gaze would pick and the rest.
+        assert_eq!(field(&line, "covered"), vessels, "a vessel missing: {line}");
+        mapped += 1;
+    }
+    svc.signal(libc::SIGTERM);
+    let counters = svc.expect_line(WAIT, "the final counters", |l| {
+        l.starts_with("vessel-map counters:")
+    });
+    assert!(field(&counters, "maps") >= 4.0, "{counters}");
+    assert_eq!(field(&counters, "failed"), 0.0, "{counters}");
+    assert_eq!(field(&counters, "missed"), 0.0, "{counters}");
+    let exit = svc.wait_exit(WAIT).expect("the service stops on SIGTERM");
+    assert!(exit.success(), "exit on SIGTERM: {exit:?}");
+}
+
+#[test]
+fn the_vessel_map_service_refuses_a_config_that_asks_for_no_maps() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = models_dir().join("manifest.toml");
+    let cfg = config(dir.path(), &manifest, "vessel_map_every_frames = 0");
+    let mut svc = service("russ-vessel-map", &cfg, &unique_domain("vmap0"));
+    svc.expect_line(WAIT, "an error naming the key", |l| {
+        l.contains("models.vessel_map_every_frames is 0")
+    });
+    let exit = svc.wait_exit(WAIT).expect("the service exits");
+    assert!(!exit.success(), "{exit:?}");
 }
 
 #[test]

@@ -44,6 +44,12 @@ fn masks_by_frame(recording: &Path) -> BTreeMap<u64, Vec<u8>> {
 fn two_replays_of_a_recording_make_the_same_masks_bit_for_bit_at_any_speed() {
     let dir = tempfile::tempdir().unwrap();
     let config = short_scan_config(dir.path(), &unique_domain("replay"), 0.005);
+    // The short scan holds about 30 voting fixations: let the drift correction start after 10,
+    // so that the replays' masks depend on it.
+    let text = std::fs::read_to_string(&config).unwrap();
+    let sooner = text.replacen("min_fixations = 30 ", "min_fixations = 10 ", 1);
+    assert_ne!(sooner, text, "the test config sets min_fixations = 30");
+    std::fs::write(&config, sooner).unwrap();
     let stdout = run_demo(&config, &dir.path().join("demo"), &[]);
     let original = named_recording(&stdout);
     let frames: Vec<u64> = Playback::read(&original)
@@ -85,4 +91,21 @@ fn two_replays_of_a_recording_make_the_same_masks_bit_for_bit_at_any_speed() {
         a.values().any(|m| m.iter().any(|&v| v != 0)),
         "no mask found a vessel"
     );
+    // The masks depend on the gaze drift correction (which waits for the low-priority
+    // vessel-map service's maps); it must have moved the gaze for this to test that.
+    for out in [&fast, &paced] {
+        let log = std::fs::read_to_string(out.join("system.log")).unwrap();
+        let counters = log
+            .lines()
+            .rfind(|l| l.contains("history counters:"))
+            .unwrap_or_else(|| panic!("no history counters in {}", out.display()));
+        let offset = counters
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("drift_offset_px="))
+            .unwrap_or_else(|| panic!("no drift offset in {counters}"));
+        assert_ne!(
+            offset, "0.00,0.00",
+            "the correction never acted: {counters}"
+        );
+    }
 }

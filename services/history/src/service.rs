@@ -2,8 +2,11 @@
 //! mask, waited for up to `history.mask_wait_ms` (past that, the newest older mask there is,
 //! counted as late); each step publishes the window of the newest heatmap (the ones it
 //! supersedes are counted), its gaze frames moved by the drift correction's offset
-//! (`russ_perception::drift`, voting with the segmenter's vessel maps). Bad input is counted in
-//! the assembler and reported rate-limited.
+//! (`russ_perception::drift`, voting with the vessel-map service's maps). Before a window the
+//! history waits up to `history.drift_correction.map_wait_ms` for the map that
+//! `map_lag_frames` puts into that window's offset (late ones are counted, and while maps stay
+//! late no window waits: a stopped vessel-map service must not slow every window). Bad input is
+//! counted in the assembler and reported rate-limited.
 
 use russ_core::latency::LatencyRecorder;
 use russ_core::messages::GazePresence;
@@ -48,6 +51,14 @@ pub struct HistoryService {
     mask_wait_ns: u64,
     /// Heatmaps whose previous frame's mask did not come in time.
     late_masks: u64,
+    map_lag_frames: u64,
+    map_wait_ns: u64,
+    /// The maps' schedule, from the newest map's header (0 until a map came).
+    map_every_frames: u64,
+    /// The last awaited map did not come in time: no window waits until a map comes.
+    maps_late: bool,
+    /// Windows whose awaited vessel map did not come in time.
+    late_vessel_maps: u64,
 }
 
 impl Service for HistoryService {
@@ -102,6 +113,11 @@ impl Service for HistoryService {
             windows_superseded: 0,
             mask_wait_ns: config.history.mask_wait_ms * 1_000_000,
             late_masks: 0,
+            map_lag_frames: config.history.drift_correction.map_lag_frames,
+            map_wait_ns: config.history.drift_correction.map_wait_ms * 1_000_000,
+            map_every_frames: 0,
+            maps_late: false,
+            late_vessel_maps: 0,
         })
     }
 
@@ -137,6 +153,7 @@ impl Service for HistoryService {
             }
         }
         if let Some((trace, info, gaze)) = newest {
+            self.await_vessel_map(trace.seq, monotonic_ns() + self.map_wait_ns);
             self.publish(trace, info, gaze);
         }
         self.take_masks();
@@ -168,7 +185,7 @@ impl HistoryService {
             if written.is_ok() {
                 let gaze_frames = payload.len() / 2;
                 written = drift
-                    .correct_frames(&mut payload[..gaze_frames])
+                    .correct_frames(trace.seq, &mut payload[..gaze_frames])
                     .map_err(ServiceError::from);
             }
             trace.set_done(Stage::History, monotonic_ns());
@@ -210,6 +227,34 @@ impl HistoryService {
         }
     }
 
+    /// Takes queued vessel maps until the one the window of frame `seq` must include (the
+    /// newest due at `seq - map_lag_frames`) has voted, or `deadline_ns` passes.
+    fn await_vessel_map(&mut self, seq: u64, deadline_ns: u64) {
+        self.take_vessel_maps();
+        let every = self.map_every_frames;
+        let Some(newest_in_force) = seq.checked_sub(self.map_lag_frames) else {
+            return;
+        };
+        if every == 0 || self.maps_late {
+            return;
+        }
+        let due = newest_in_force - newest_in_force % every;
+        loop {
+            if self.drift.last_map_seq().is_some_and(|s| s >= due) {
+                return;
+            }
+            let now = monotonic_ns();
+            if now >= deadline_ns {
+                self.late_vessel_maps += 1;
+                self.maps_late = true;
+                return;
+            }
+            self.vessel_maps
+                .wait(std::time::Duration::from_nanos(deadline_ns - now));
+            self.take_vessel_maps();
+        }
+    }
+
     /// Stores every queued mask in the assembler.
     fn take_masks(&mut self) {
         loop {
@@ -235,6 +280,8 @@ impl HistoryService {
             match self.vessel_maps.receive() {
                 Ok(Some(map)) => {
                     let seq = map.header().trace.seq;
+                    self.map_every_frames = u64::from(map.header().every_frames);
+                    self.maps_late = false;
                     if let Err(e) = self.drift.observe_vessels(seq, map.payload()) {
                         self.reporter.warn("vessel map", e);
                     }
@@ -257,6 +304,7 @@ impl HistoryService {
             receive_errors,
             windows_superseded: self.windows_superseded,
             late_masks: self.late_masks,
+            late_vessel_maps: self.late_vessel_maps,
             drift: &self.drift,
         }
     }

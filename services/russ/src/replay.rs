@@ -42,12 +42,13 @@ fn parse_speed(s: &str) -> Result<PlaybackSpeed, String> {
 }
 
 /// The services a replay runs: the perception chain and the recorder (no robot).
-const REPLAY_SERVICES: [&str; 6] = [
+const REPLAY_SERVICES: [&str; 7] = [
     "grabber",
     "gaze",
     "history",
     "estimator",
     "segmenter",
+    "vessel-map",
     "recorder",
 ];
 
@@ -133,6 +134,7 @@ fn replay_config(
         ("gaze", "recording_file", file.as_str()),
         ("models", "attention_wait_ms", "100"),
         ("history", "mask_wait_ms", "100"),
+        ("history.drift_correction", "map_wait_ms", "100"),
         ("services.robot-sim", "enabled", "false"),
         ("services.controller", "enabled", "false"),
         ("recorder", "dir", &toml_string(&out.display().to_string())),

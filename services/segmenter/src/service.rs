@@ -9,19 +9,12 @@
 //! determinism). Only the same frame's map has its stage stamps merged into the mask's trace:
 //! another frame's stamps belong to that frame.
 //!
-//! Every `models.vessel_map_every_frames` the frame is segmented once more, after its mask
-//! went out, with an all-zero attention, and that map of every vessel goes to the history's
-//! drift correction on `VesselMaps`. It runs after the mask is published, so it never delays
-//! that mask, but it does delay the next frame whenever the next frame arrives during the
-//! run; on 2 cores that happens often enough to cost budget, which is why `config/sim.toml`
-//! makes no vessel maps (docs/ARCHITECTURE.md, Gaze drift correction).
-//!
 //! The map's gaze presence goes into the mask. While the gaze is silent the target is held on
 //! the vessel nearest the last target found, instead of the one the (uninformed) attention
 //! favours, so that a scan that goes on in silence stays on the followed vessel.
 
 use russ_core::latency::{DropReason, LatencyRecorder, SequenceGaps};
-use russ_core::messages::{GazePresence, UsFrameHeader};
+use russ_core::messages::GazePresence;
 use russ_core::{Stage, monotonic_ns};
 use russ_ipc::{
     ChannelOpenError, ReceiveError, Received, Shape, SlicePublisher, SliceSubscriber, channels,
@@ -48,7 +41,6 @@ struct Counters {
     skipped_frames: u64,
     /// Masks whose target was held on the followed vessel because the gaze was silent.
     held_in_silence: u64,
-    vessel_maps: u64,
 }
 
 pub struct SegmenterService {
@@ -59,9 +51,6 @@ pub struct SegmenterService {
     frames: SliceSubscriber<channels::Frames>,
     attention: SliceSubscriber<channels::Attention>,
     masks: SlicePublisher<channels::Masks>,
-    vessel_maps: SlicePublisher<channels::VesselMaps>,
-    /// Frames between vessel maps (0: none).
-    vessel_map_every_frames: u64,
     segmenter: Segmenter,
     /// The two newest attention maps received, newest last: the wanted one may be followed by
     /// a newer one before its frame is taken.
@@ -91,10 +80,8 @@ impl Service for SegmenterService {
         let masks = ctx
             .ipc
             .publisher::<channels::Masks>(Shape::image(seg, seg))?;
-        let vessel_maps = ctx
-            .ipc
-            .publisher::<channels::VesselMaps>(Shape::image(seg, seg))?;
-        let segmenter = Segmenter::from_config(&config.models, sizes)?;
+        let segmenter =
+            Segmenter::from_config(&config.models, &config.models.segmenter_runtime(), sizes)?;
         let (lag, wait_ms) = (
             config.models.attention_lag_frames,
             config.models.attention_wait_ms,
@@ -117,8 +104,6 @@ impl Service for SegmenterService {
             frames,
             attention,
             masks,
-            vessel_maps,
-            vessel_map_every_frames: config.models.vessel_map_every_frames,
             segmenter,
             attention_maps: [None, None],
             latency: LatencyRecorder::new(ctx.budget_ns()),
@@ -145,7 +130,7 @@ impl Service for SegmenterService {
         let received_ns = monotonic_ns();
         let header = *frame.header();
         let seq = header.trace.seq;
-        if let Err(problem) = check_frame(&header, self.frame_size) {
+        if let Err(problem) = header.check_size(self.frame_size) {
             self.latency.count_dropped(DropReason::Invalid, 1);
             self.reporter.warn("bad frame", problem);
             return Ok(Step::Continue);
@@ -219,10 +204,6 @@ impl Service for SegmenterService {
             // The mask went out without a target: the controller counts the frame.
             (_, Err(e)) => self.reporter.warn("bad frame", e),
         }
-        let every = self.vessel_map_every_frames;
-        if every > 0 && seq % every == 0 {
-            self.publish_vessel_map(&frame, trace);
-        }
         Ok(Step::Continue)
     }
 
@@ -234,34 +215,13 @@ impl Service for SegmenterService {
         let c = &self.counters;
         Some(format!(
             "segmenter counters: masks={} stale_attention={} frames_skipped={} \
-             held_in_silence={} vessel_maps={}",
-            c.masks, c.stale_attention, c.skipped_frames, c.held_in_silence, c.vessel_maps
+             held_in_silence={}",
+            c.masks, c.stale_attention, c.skipped_frames, c.held_in_silence
         ))
     }
 }
 
 impl SegmenterService {
-    /// Segments `frame` with no attention and publishes the map of every vessel.
-    fn publish_vessel_map(&mut self, frame: &Received<channels::Frames>, trace: russ_core::Trace) {
-        let header = frame.header();
-        let (segmenter, seg) = (&mut self.segmenter, self.seg);
-        let mut outcome = Ok(());
-        let sent = self.vessel_maps.publish(|h, map| {
-            if let Err(e) = segmenter.segment(frame.payload(), header.pixel_spacing_mm, None, map) {
-                map.fill(0);
-                outcome = Err(e);
-            }
-            h.trace = trace;
-            h.width = seg;
-            h.height = seg;
-        });
-        match (sent, outcome) {
-            (Ok(_), Ok(())) => self.counters.vessel_maps += 1,
-            (Err(e), _) => self.reporter.warn("vessel map not published", e),
-            (_, Err(e)) => self.reporter.warn("vessel map", e),
-        }
-    }
-
     /// The newest queued frame; older queued ones are counted as superseded (the segmenter
     /// is behind and latency matters more than completeness: the history fills a missing
     /// mask with zeros), and sequence numbers never received as unseen.
@@ -327,16 +287,4 @@ fn attention_for(
         .flatten()
         .filter(|m| m.header().trace.seq <= wanted)
         .max_by_key(|m| m.header().trace.seq)
-}
-
-/// Checks that a frame's header matches the configured frame size.
-fn check_frame(header: &UsFrameHeader, (width, height): (u32, u32)) -> Result<(), String> {
-    if header.width == width && header.height == height {
-        Ok(())
-    } else {
-        Err(format!(
-            "frame {} says {}x{} px, the config {width}x{height} px",
-            header.trace.seq, header.width, header.height
-        ))
-    }
 }

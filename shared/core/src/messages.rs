@@ -96,6 +96,21 @@ pub struct UsFrameHeader {
     pub source: u8,
 }
 
+impl UsFrameHeader {
+    /// Refuses a frame whose header says another size than `(width, height)`, naming both:
+    /// its pixels would be read with the wrong stride.
+    pub fn check_size(&self, (width, height): (u32, u32)) -> Result<(), String> {
+        if self.width == width && self.height == height {
+            Ok(())
+        } else {
+            Err(format!(
+                "frame {} says {}x{} px, the config {width}x{height} px",
+                self.trace.seq, self.width, self.height
+            ))
+        }
+    }
+}
+
 /// What the simulator knows about one vessel instance in a frame.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -291,6 +306,9 @@ pub struct VesselMapHeader {
     pub trace: Trace,
     pub width: u32,
     pub height: u32,
+    /// The maps' schedule: one for every frame whose `seq` is a multiple of this. The history
+    /// learns from it which map to wait for.
+    pub every_frames: u32,
 }
 
 /// The controller's view of the robot, published at up to the control rate.

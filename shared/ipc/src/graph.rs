@@ -13,12 +13,13 @@
 use std::fmt::Write as _;
 
 /// The built-in services; each is the binary `russ-<name>`.
-pub const SERVICES: [&str; 9] = [
+pub const SERVICES: [&str; 10] = [
     "grabber",
     "gaze",
     "history",
     "estimator",
     "segmenter",
+    "vessel-map",
     "controller",
     "robot-sim",
     "recorder",
@@ -78,6 +79,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         subscribers: &[
             req("gaze"),
             req("segmenter"),
+            req("vessel-map"),
             opt("recorder"),
             opt("display"),
         ],
@@ -142,7 +144,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
     ChannelSpec {
         name: "russ/vessel-map",
         carries: "every vessel of a frame, for the drift correction",
-        publishers: &["segmenter"],
+        publishers: &["vessel-map"],
         subscribers: &[opt("history")],
         many_publishers: false,
     },

@@ -34,10 +34,11 @@ pub struct ModelsSection {
     /// ms. Default 10: the estimator usually finishes within a few ms of its frame, and the
     /// wait is part of the frame-to-command budget.
     pub attention_wait_ms: u64,
-    /// Every this many frames the segmenter also segments the frame with an all-zero
-    /// attention (every vessel) and publishes that vessel map, after the frame's mask: the
-    /// history's drift correction votes with it (`[history.drift_correction]`). 0: never.
-    /// Default 3 (10 Hz at 30 fps: one more segmenter run per 3 frames, off the mask's path).
+    /// Frames between vessel maps: the `vessel-map` service segments every frame whose number
+    /// is a multiple of this with an all-zero attention (every vessel), and the history's drift
+    /// correction votes with those maps (`[history.drift_correction]`). 0: never (the service
+    /// refuses to start). Default 3 (10 Hz at 30 fps). The service runs at low priority beside
+    /// the frame-to-command path, so under load its maps come later, not the masks.
     pub vessel_map_every_frames: u64,
     /// How the segmenter picks the target vessel among the predicted components. Default
     /// `attention`.
@@ -47,6 +48,8 @@ pub struct ModelsSection {
     pub estimator_threads: Option<usize>,
     /// Intra-op threads of the segmenter process's pool. Unset (default): `runtime.intra_threads`.
     pub segmenter_threads: Option<usize>,
+    /// Intra-op threads of the vessel-map process's pool. Unset (default): `runtime.intra_threads`.
+    pub vessel_map_threads: Option<usize>,
 }
 
 /// Where the estimator's attention maps come from.
@@ -194,6 +197,11 @@ impl ModelsSection {
         self.runtime_with(self.segmenter_threads)
     }
 
+    /// The runtime settings of the vessel-map process (its own thread count).
+    pub fn vessel_map_runtime(&self) -> InferParams {
+        self.runtime_with(self.vessel_map_threads)
+    }
+
     fn runtime_with(&self, threads: Option<usize>) -> InferParams {
         InferParams {
             intra_threads: threads.unwrap_or(self.runtime.intra_threads),
@@ -246,6 +254,7 @@ impl Validate for ModelsSection {
         for (name, threads) in [
             ("estimator_threads", self.estimator_threads),
             ("segmenter_threads", self.segmenter_threads),
+            ("vessel_map_threads", self.vessel_map_threads),
         ] {
             if let Some(n) = threads {
                 p.range(key(at, name), n, 1, MAX_PROCESS_THREADS);
@@ -292,6 +301,7 @@ impl Default for ModelsSection {
             target: TargetRule::default(),
             estimator_threads: None,
             segmenter_threads: None,
+            vessel_map_threads: None,
         }
     }
 }
@@ -347,6 +357,15 @@ pub struct DriftCorrectionParams {
     /// Largest move of the gaze centroid from one frame to the next that is still a fixation,
     /// px. Default 1.5 (a saccade moves it by several px a frame).
     pub max_step_px: f32,
+    /// A window's gaze is moved by the offset found with the vessel maps of frames at least
+    /// this many before its own. Default 6 (200 ms at 30 fps): time for the low-priority
+    /// vessel-map service to make a map, so that which maps a window's offset includes does
+    /// not depend on how fast that service ran (docs/ARCHITECTURE.md, Determinism).
+    pub map_lag_frames: u64,
+    /// Longest time the history waits, before a window, for the vessel map `map_lag_frames`
+    /// ago, ms (one that does not come is counted as late, and while maps stay late no window
+    /// waits). Default 10.
+    pub map_wait_ms: u64,
 }
 
 impl Default for DriftCorrectionParams {
@@ -357,9 +376,18 @@ impl Default for DriftCorrectionParams {
             memory_frames: 600,
             min_fixations: 30,
             max_step_px: 1.5,
+            map_lag_frames: 6,
+            map_wait_ms: 10,
         }
     }
 }
+
+/// Largest accepted `map_lag_frames`: a map later than that no longer finds its frame's
+/// fixation (`russ_perception::drift` remembers 30 frames), so it could never vote.
+const MAX_MAP_LAG_FRAMES: u64 = 24;
+/// Longest accepted `map_wait_ms`, as for the other waits: beyond a few frame periods the wait
+/// only holds the estimator's input back.
+const MAX_MAP_WAIT_MS: u64 = 100;
 
 impl Validate for DriftCorrectionParams {
     fn validate(&self, at: &str, p: &mut Problems) {
@@ -367,6 +395,13 @@ impl Validate for DriftCorrectionParams {
         p.range(key(at, "memory_frames"), self.memory_frames, 1, 100_000);
         p.range(key(at, "min_fixations"), self.min_fixations, 1, 100_000);
         p.range(key(at, "max_step_px"), self.max_step_px, 0.1, 16.0);
+        p.range(
+            key(at, "map_lag_frames"),
+            self.map_lag_frames,
+            0,
+            MAX_MAP_LAG_FRAMES,
+        );
+        p.range(key(at, "map_wait_ms"), self.map_wait_ms, 0, MAX_MAP_WAIT_MS);
     }
 }
 

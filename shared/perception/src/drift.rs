@@ -25,6 +25,7 @@
 //! several pixels a frame, a fixation by the tracker noise).
 
 use crate::config::DriftCorrectionParams;
+use std::collections::VecDeque;
 
 /// Why the drift correction could not start or refused a heatmap or map.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -43,8 +44,13 @@ pub enum DriftError {
 }
 
 /// Frames whose fixation centroid is remembered for pairing with a later vessel map: the map
-/// of a frame comes after its heatmap, a frame or two later when the segmenter is behind.
-const FIXATION_SLOTS: usize = 8;
+/// of a frame comes after its heatmap, and the low-priority vessel-map process may make it up
+/// to about a second later on a busy machine (30 frames at 30 fps); a later map casts no vote.
+const FIXATION_SLOTS: usize = 30;
+
+/// Offsets waiting to come into force: a map every frame with the largest `map_lag_frames`
+/// leaves 25 waiting.
+const PENDING_OFFSETS: usize = 32;
 
 /// Radius of the mean-shift window that finds the centre of the votes' peak, px of the
 /// heatmap: about a vessel's radius plus the spread of landing points (1.5 mm).
@@ -82,8 +88,14 @@ pub struct GazeDriftCorrector {
     previous: Option<(u64, [f32; 2])>,
     fixations: [Option<Fixation>; FIXATION_SLOTS],
     next_slot: usize,
-    /// The current correction, px of the heatmap, `[x, y]`: the gaze is moved by minus this.
+    /// The correction in force, px of the heatmap, `[x, y]`: the gaze is moved by minus this.
     offset: [f32; 2],
+    /// The offset found after each vessel map, `(map seq, offset)`, oldest first, until it
+    /// comes into force `map_lag_frames` after its map's frame (at most
+    /// [`PENDING_OFFSETS`]: the oldest comes into force early rather than be lost).
+    pending: VecDeque<(u64, [f32; 2])>,
+    /// The newest vessel map's sequence number.
+    last_map_seq: Option<u64>,
     /// One heatmap, for moving frames in place.
     scratch: Vec<f32>,
     counters: DriftCounters,
@@ -140,6 +152,8 @@ impl GazeDriftCorrector {
             fixations: [None; FIXATION_SLOTS],
             next_slot: 0,
             offset: [0.0; 2],
+            pending: VecDeque::with_capacity(PENDING_OFFSETS),
+            last_map_seq: None,
             scratch: vec![0.0; heatmap_side * heatmap_side],
             counters: DriftCounters::default(),
         })
@@ -164,17 +178,35 @@ impl GazeDriftCorrector {
         Ok(())
     }
 
-    /// Moves every heatmap of `frames` (whole `heatmap_side^2` frames, the gaze half of a
-    /// history window) by minus the current offset, in place (bilinear, zero outside). The
-    /// whole window moves with the newest offset, so that a correction never shows the
-    /// estimator a jump of the gaze that the operator did not make.
-    pub fn correct_frames(&mut self, frames: &mut [f32]) -> Result<(), DriftError> {
+    /// The newest vessel map's sequence number, if any came.
+    pub fn last_map_seq(&self) -> Option<u64> {
+        self.last_map_seq
+    }
+
+    /// Moves every heatmap of `frames` (whole `heatmap_side^2` frames, the gaze half of the
+    /// history window that ends with frame `window_seq`) by minus the offset found with the
+    /// maps of frames up to `window_seq - map_lag_frames`, in place (bilinear, zero outside).
+    /// The whole window moves with that one offset, so that a correction never shows the
+    /// estimator a jump of the gaze that the operator did not make. `window_seq` must not
+    /// decrease from call to call.
+    pub fn correct_frames(
+        &mut self,
+        window_seq: u64,
+        frames: &mut [f32],
+    ) -> Result<(), DriftError> {
         let n = self.heatmap_side * self.heatmap_side;
         if !frames.len().is_multiple_of(n) {
             return Err(DriftError::FramesLength {
                 frame: n,
                 got: frames.len(),
             });
+        }
+        while let Some(&(seq, offset)) = self.pending.front() {
+            if seq.saturating_add(self.params.map_lag_frames) > window_seq {
+                break;
+            }
+            self.offset = offset;
+            self.pending.pop_front();
         }
         if self.offset == [0.0, 0.0] {
             return Ok(());
@@ -195,8 +227,32 @@ impl GazeDriftCorrector {
             return Ok(());
         }
         self.counters.vessel_maps += 1;
+        if self.last_map_seq.is_some_and(|last| seq <= last) {
+            // The frames are numbered anew (a restarted grabber): the tracker's offset is
+            // still what was found, and offsets waiting under the old numbers would wait for
+            // ever.
+            if let Some(&(_, newest)) = self.pending.back() {
+                self.offset = newest;
+            }
+            self.pending.clear();
+        }
+        self.last_map_seq = Some(seq);
+        let found = self.vote(seq, map);
+        if self.pending.len() == PENDING_OFFSETS
+            && let Some((_, oldest)) = self.pending.pop_front()
+        {
+            self.offset = oldest;
+        }
+        self.pending.push_back((seq, found));
+        Ok(())
+    }
+
+    /// Votes with the map of frame `seq` when that frame's gaze was a fixation, and returns
+    /// the offset found with every vote so far (zero before `min_fixations`).
+    fn vote(&mut self, seq: u64, map: &[u8]) -> [f32; 2] {
+        let previous = self.pending.back().map_or(self.offset, |&(_, o)| o);
         let Some(fixation) = self.fixations.iter().flatten().find(|f| f.seq == seq) else {
-            return Ok(());
+            return previous;
         };
         let g = fixation.centroid;
         let fade = match self.last_vote_seq {
@@ -244,9 +300,10 @@ impl GazeDriftCorrector {
             self.counters.votes += 1;
         }
         if self.evidence >= self.params.min_fixations as f32 {
-            self.offset = self.peak();
+            self.peak()
+        } else {
+            previous
         }
-        Ok(())
     }
 
     /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
@@ -355,8 +412,14 @@ fn centroid(heatmap: &[f32], side: usize) -> Option<[f32; 2]> {
     (m > 0.0).then(|| [(sx / m) as f32, (sy / m) as f32])
 }
 
-/// `out(x, y) = src(x + offset[0], y + offset[1])`, bilinear, zero outside the image.
+/// `out(x, y) = src(x + offset[0], y + offset[1])`, bilinear, zero outside the image. Only the
+/// output pixels that can read a non-zero source pixel are computed: a gaze heatmap is a few
+/// box-kernel blobs on zeros, and a history window moves 64 of them per frame.
 fn translate_bilinear(src: &[f32], side: usize, offset: [f32; 2], out: &mut [f32]) {
+    out.fill(0.0);
+    let Some([col_lo, col_hi, row_lo, row_hi]) = nonzero_bounds(src, side) else {
+        return;
+    };
     let (ox, oy) = (offset[0].floor(), offset[1].floor());
     let (fx, fy) = (offset[0] - ox, offset[1] - oy);
     let (ox, oy) = (ox as i64, oy as i64);
@@ -368,14 +431,28 @@ fn translate_bilinear(src: &[f32], side: usize, offset: [f32; 2], out: &mut [f32
             0.0
         }
     };
-    for y in 0..s {
-        for x in 0..s {
+    // Output (x, y) reads source columns x + ox and x + ox + 1, rows y + oy and y + oy + 1.
+    let span = |lo: i64, hi: i64, o: i64| (lo - o - 1).max(0)..=(hi - o).min(s - 1);
+    for y in span(row_lo, row_hi, oy) {
+        for x in span(col_lo, col_hi, ox) {
             let (x0, y0) = (x + ox, y + oy);
             let top = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
             let bottom = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
             out[(y * s + x) as usize] = top * (1.0 - fy) + bottom * fy;
         }
     }
+}
+
+/// The first and last column and row of `src` holding a non-zero value, `[col_lo, col_hi,
+/// row_lo, row_hi]`, or `None` when it is all zeros.
+fn nonzero_bounds(src: &[f32], side: usize) -> Option<[i64; 4]> {
+    let mut bounds: Option<[i64; 4]> = None;
+    for (i, _) in src.iter().enumerate().filter(|(_, v)| **v != 0.0) {
+        let (x, y) = ((i % side) as i64, (i / side) as i64);
+        let b = bounds.get_or_insert([x, x, y, y]);
+        *b = [b[0].min(x), b[1].max(x), b[2].min(y), b[3].max(y)];
+    }
+    bounds
 }
 
 #[cfg(test)]
@@ -441,7 +518,7 @@ mod tests {
             ];
             out.copy_from_slice(&gaze(at));
             c.observe_gaze(seq, &out).unwrap();
-            c.correct_frames(&mut out).unwrap();
+            c.correct_frames(seq, &mut out).unwrap();
             if with_maps {
                 c.observe_vessels(seq, &vessels(&centres, 3.0)).unwrap();
             }
@@ -529,7 +606,7 @@ mod tests {
         let offset = c.offset_px();
         let (a, b) = (gaze([10.0, 9.0]), gaze([20.0, 14.0]));
         let mut window = [a, b].concat();
-        c.correct_frames(&mut window).unwrap();
+        c.correct_frames(599, &mut window).unwrap();
         let n = HEATMAP * HEATMAP;
         for (k, at) in [[10.0, 9.0], [20.0, 14.0]].into_iter().enumerate() {
             let moved = centroid(&window[k * n..][..n], HEATMAP).unwrap();
@@ -537,12 +614,58 @@ mod tests {
             assert!(distance(moved, expected) < 0.05, "frame {k}: {moved:?}");
         }
         assert_eq!(
-            c.correct_frames(&mut window[..n + 3]).unwrap_err(),
+            c.correct_frames(599, &mut window[..n + 3]).unwrap_err(),
             DriftError::FramesLength {
                 frame: n,
                 got: n + 3
             }
         );
+    }
+
+    #[test]
+    fn a_window_is_moved_by_the_offset_of_the_maps_map_lag_frames_before_it_however_early_later_maps_came()
+     {
+        let lagged = DriftCorrectionParams {
+            min_fixations: 5,
+            ..DriftCorrectionParams::default()
+        };
+        let unlagged = DriftCorrectionParams {
+            map_lag_frames: 0,
+            ..lagged.clone()
+        };
+        let lag = lagged.map_lag_frames;
+        let (mut early, mut reference) = (
+            GazeDriftCorrector::new(&lagged, HEATMAP, MAP).unwrap(),
+            GazeDriftCorrector::new(&unlagged, HEATMAP, MAP).unwrap(),
+        );
+        let centres = [[20.0, 18.0], [42.0, 40.0]];
+        let map = vessels(&centres, 3.0);
+        // The gaze rests on the first vessel, 3 px right of it; every frame has a map.
+        let heatmap = gaze([centres[0][0] / 2.0 + 3.0, centres[0][1] / 2.0]);
+        let mut in_force = Vec::new();
+        let mut frame = heatmap.clone();
+        for seq in 0..40 {
+            reference.observe_gaze(seq, &heatmap).unwrap();
+            reference.observe_vessels(seq, &map).unwrap();
+            reference.correct_frames(seq, &mut frame).unwrap();
+            in_force.push(reference.offset_px());
+        }
+        assert!(
+            in_force[39][0] > 2.0,
+            "the reference found the offset: {in_force:?}"
+        );
+        // Every map arrives up to 8 frames before the window that could use it.
+        for seq in 0..40u64 {
+            early.observe_gaze(seq, &heatmap).unwrap();
+            early.observe_vessels(seq, &map).unwrap();
+            if let Some(window) = seq.checked_sub(8) {
+                early.correct_frames(window, &mut frame).unwrap();
+                let want = window
+                    .checked_sub(lag)
+                    .map_or([0.0, 0.0], |m| in_force[m as usize]);
+                assert_eq!(early.offset_px(), want, "window {window}");
+            }
+        }
     }
 
     #[test]
@@ -580,5 +703,54 @@ mod tests {
         translate_bilinear(&src, HEATMAP, [2.5, -1.25], &mut out);
         let c = centroid(&out, HEATMAP).unwrap();
         assert!(distance(c, [12.5, 13.25]) < 0.05, "{c:?}");
+    }
+
+    #[test]
+    fn translation_of_a_sparse_heatmap_equals_sampling_every_pixel() {
+        // Box blobs (as the gaze service draws them), one at an edge, on zeros.
+        let mut src = vec![0.0f32; HEATMAP * HEATMAP];
+        for (x0, y0, v) in [(3, 4, 0.5f32), (20, 25, 1.0), (28, 0, 0.25)] {
+            for y in y0..(y0 + 4).min(HEATMAP) {
+                for x in x0..(x0 + 4).min(HEATMAP) {
+                    src[y * HEATMAP + x] += v;
+                }
+            }
+        }
+        let sample = |x: i64, y: i64| -> f32 {
+            let s = HEATMAP as i64;
+            if (0..s).contains(&x) && (0..s).contains(&y) {
+                src[(y * s + x) as usize]
+            } else {
+                0.0
+            }
+        };
+        for offset in [
+            [2.5, -1.25],
+            [-3.75, 0.5],
+            [0.0, 0.0],
+            [-0.3, 7.9],
+            [40.0, 1.0],
+        ] {
+            let mut out = vec![f32::NAN; HEATMAP * HEATMAP];
+            translate_bilinear(&src, HEATMAP, offset, &mut out);
+            let (fx, fy) = (offset[0] - offset[0].floor(), offset[1] - offset[1].floor());
+            for (i, &got) in out.iter().enumerate() {
+                let x = (i % HEATMAP) as i64 + offset[0].floor() as i64;
+                let y = (i / HEATMAP) as i64 + offset[1].floor() as i64;
+                let top = sample(x, y) * (1.0 - fx) + sample(x + 1, y) * fx;
+                let bottom = sample(x, y + 1) * (1.0 - fx) + sample(x + 1, y + 1) * fx;
+                let want = top * (1.0 - fy) + bottom * fy;
+                assert!(
+                    (got - want).abs() < 1e-6,
+                    "{offset:?} px {i}: {got} != {want}"
+                );
+            }
+        }
+        let mut out = vec![f32::NAN; HEATMAP * HEATMAP];
+        translate_bilinear(&vec![0.0; HEATMAP * HEATMAP], HEATMAP, [1.5, 1.5], &mut out);
+        assert!(
+            out.iter().all(|&v| v == 0.0),
+            "an empty heatmap stays empty"
+        );
     }
 }

@@ -250,12 +250,15 @@ impl WindowAssembler {
 /// The service's statistics line (printed periodically and at exit).
 pub struct Stats<'a> {
     pub assembler: &'a WindowAssembler,
-    /// Receive errors of the service's two subscribers.
+    /// Receive errors of the service's subscribers.
     pub receive_errors: u64,
     /// Heatmaps whose window the service did not publish because a newer one was queued.
     pub windows_superseded: u64,
     /// Heatmaps whose previous frame's mask did not come within `history.mask_wait_ms`.
     pub late_masks: u64,
+    /// Windows whose awaited vessel map did not come within
+    /// `history.drift_correction.map_wait_ms`.
+    pub late_vessel_maps: u64,
     /// The drift correction's state.
     pub drift: &'a GazeDriftCorrector,
 }
@@ -270,7 +273,7 @@ impl fmt::Display for Stats<'_> {
             "history counters: windows={} windows_superseded={} masks={} missing_masks={} late_masks={} \
              masks_bad_length={} duplicates={} out_of_order={} heatmaps_bad_length={} gap_frames={} resets={} \
              sequence_restarts={} receive_errors={} drift_offset_px={:.2},{:.2} drift_fixations={} \
-             vessel_maps={} drift_votes={}",
+             vessel_maps={} late_vessel_maps={} drift_votes={}",
             c.windows,
             self.windows_superseded,
             c.masks,
@@ -288,6 +291,7 @@ impl fmt::Display for Stats<'_> {
             offset[1],
             d.fixations,
             d.vessel_maps,
+            self.late_vessel_maps,
             d.votes,
         )
     }

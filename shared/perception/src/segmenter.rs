@@ -16,7 +16,7 @@
 use crate::config::{ModelsSection, SegmenterMode, TargetRule};
 use russ_config::Sizes;
 use russ_core::messages::{ConfidenceSummary, TargetVessel};
-use russ_infer::{InferError, Manifest, Model, Runtime};
+use russ_infer::{InferError, InferParams, Manifest, Model, Runtime};
 use russ_vision::{
     Component, ComponentLabeler, ConfidenceMapper, Connectivity, VisionError, resize_bilinear,
 };
@@ -80,10 +80,14 @@ pub struct Segmenter {
 }
 
 impl Segmenter {
-    /// Loads the model the config names (see `models.segmenter`, `models.segmenter_model`),
-    /// checks it against the config's sizes and warms it up.
-    pub fn from_config(models: &ModelsSection, sizes: &Sizes) -> Result<Self, SegmenterError> {
-        let params = &models.segmenter_runtime();
+    /// Loads the model the config names (see `models.segmenter`, `models.segmenter_model`) in
+    /// a runtime with `params` (the segmenter's or the vessel-map process's threads), checks it
+    /// against the config's sizes and warms it up.
+    pub fn from_config(
+        models: &ModelsSection,
+        params: &InferParams,
+        sizes: &Sizes,
+    ) -> Result<Self, SegmenterError> {
         let runtime = Runtime::init(params)?;
         let manifest = Manifest::load(&params.manifest)?;
         let model = Model::from_entry(&runtime, &manifest, models.segmenter_entry(&manifest)?)?;

@@ -14,15 +14,16 @@
 //!   `window seq=S filled=F gaze_ok=B masks_ok=B mask_zero=K silent=B`: `gaze_ok` when each filled frame
 //!   holds its own seq and the unfilled ones are zero, `masks_ok` when each filled mask frame
 //!   encodes seq - 1 or is all zero (counted in `mask_zero`) and the unfilled ones are zero.
-//! - `gaze_peer drift DOMAIN SIDE FRAMES DX DY`: acts as gaze service and segmenter for an
+//! - `gaze_peer drift DOMAIN SIDE FRAMES DX DY [MAPS_UNTIL]`: acts as gaze service and vessel-map service for an
 //!   operator who fixates one slowly moving vessel through a tracker that is off by `[DX, DY]`
 //!   px: for seq 1, 2, ... publishes the heatmap of `seq` (a Gaussian at the vessel's centre
-//!   plus the offset), then the vessel map of `seq` (a disc at the centre), waits for the
+//!   plus the offset), then the vessel map of `seq` (a disc at the centre; one every frame,
+//!   up to seq `MAPS_UNTIL` when given), waits for the
 //!   window of `seq` and prints `drift seq=S gaze=X,Y vessel=X,Y`: the centroid of the window's
 //!   newest gaze frame and the vessel's centre, px.
 
 use russ_core::{Trace, monotonic_ns};
-use russ_ipc::{Domain, Ipc, Shape, channels};
+use russ_ipc::{Domain, Ipc, Shape, SlicePublisher, channels};
 use std::time::{Duration, Instant};
 
 /// Mask pixels that carry the bits of a sequence number.
@@ -43,7 +44,14 @@ fn main() {
                 .iter()
                 .map(|a| a.parse().expect("offset"))
                 .collect();
-            feed_offset_gaze(&ipc, number(3), number(4), [offset[0], offset[1]]);
+            let maps_until = args.get(7).map_or(u64::MAX, |a| a.parse().expect("seq"));
+            feed_offset_gaze(
+                &ipc,
+                number(3),
+                number(4),
+                [offset[0], offset[1]],
+                maps_until,
+            );
         }
         other => panic!("unknown mode {other}"),
     }
@@ -192,7 +200,7 @@ fn check_windows(ipc: &Ipc, side: u32, frames: u32) {
     }
 }
 
-fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2]) {
+fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2], maps_until: u64) {
     let heatmaps = ipc
         .publisher::<channels::GazeHeatmaps>(Shape::image(side, side))
         .expect("heatmaps");
@@ -219,17 +227,9 @@ fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2]) {
                 }
             })
             .expect("publish heatmap");
-        maps.publish(|h, map| {
-            h.trace = Trace::new(seq, monotonic_ns());
-            h.width = side;
-            h.height = side;
-            for (i, v) in map.iter_mut().enumerate() {
-                let dx = (i % s) as f32 + 0.5 - c[0];
-                let dy = (i / s) as f32 + 0.5 - c[1];
-                *v = u8::from(dx * dx + dy * dy <= 2.25);
-            }
-        })
-        .expect("publish vessel map");
+        if seq <= maps_until {
+            publish_vessel_map(&maps, seq, side, c);
+        }
         let deadline = Instant::now() + Duration::from_millis(200);
         'wait: while Instant::now() < deadline {
             while let Some(w) = windows.receive().expect("receive window") {
@@ -256,4 +256,26 @@ fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2]) {
         }
         std::thread::sleep(Duration::from_millis(3));
     }
+}
+
+/// Publishes the vessel map of frame `seq` (one every frame): a disc of radius 1.5 px at `c`.
+fn publish_vessel_map(
+    maps: &SlicePublisher<channels::VesselMaps>,
+    seq: u64,
+    side: u32,
+    c: [f32; 2],
+) {
+    let s = side as usize;
+    maps.publish(|h, map| {
+        h.trace = Trace::new(seq, monotonic_ns());
+        h.width = side;
+        h.height = side;
+        h.every_frames = 1;
+        for (i, v) in map.iter_mut().enumerate() {
+            let dx = (i % s) as f32 + 0.5 - c[0];
+            let dy = (i / s) as f32 + 0.5 - c[1];
+            *v = u8::from(dx * dx + dy * dy <= 2.25);
+        }
+    })
+    .expect("publish vessel map");
 }

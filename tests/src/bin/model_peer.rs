@@ -6,7 +6,9 @@
 //! `bad-size`, every third frame's header (seq divisible by 3) says it is 128 px wide.
 //! Prints one line per received mask:
 //! `mask seq=S found=F cx=X cy=Y area=A stale=T conf=C truth_cx=X truth_cy=Y`
-//! (centroids in 128x128 mask pixels; the truth is the boxed vessel's).
+//! (centroids in 128x128 mask pixels; the truth is the boxed vessel's), and one per received
+//! vessel map: `vessel-map seq=S set=N vessels=V covered=K`, where K of the frame's V visible
+//! vessels have their centroid on a set pixel of the map.
 //!
 //! `model_peer windows DOMAIN`: every 100 ms publishes a [2, 64, 64, 64] history window whose
 //! masks hold two vessels (discs at x = 20 and x = 44 px, y = 32 px) and whose gaze rests on
@@ -51,6 +53,9 @@ fn frames(ipc: &Ipc, with_attention: bool, bad_sizes: bool) {
     let masks = ipc
         .subscriber::<channels::Masks>(Shape::image(SEG as u32, SEG as u32))
         .expect("masks");
+    let vessel_maps = ipc
+        .subscriber::<channels::VesselMaps>(Shape::image(SEG as u32, SEG as u32))
+        .expect("vessel maps");
     let phantom = Phantom::new(&PhantomParams::default()).expect("phantom");
     let sweep = Sweep::new(&SweepParams::default(), &phantom).expect("sweep");
     let mut scratch = RenderScratch::new(&probe, &RenderParams::default()).expect("scratch");
@@ -63,6 +68,8 @@ fn frames(ipc: &Ipc, with_attention: bool, bad_sizes: bool) {
     // Truth centroid per seq, in mask pixels, for the printed lines.
     const TRUTHS: usize = 1024;
     let mut truths = vec![[f32::NAN; 2]; TRUTHS];
+    // Every visible vessel's centroid per seq, mask pixels.
+    let mut all_truths: Vec<Vec<[f32; 2]>> = vec![Vec::new(); TRUTHS];
     for seq in 0u64.. {
         let t_s = (seq as f64 * 0.1) % sweep.duration_s();
         let pose = sweep.pose_at(&phantom, t_s);
@@ -75,6 +82,16 @@ fn frames(ipc: &Ipc, with_attention: bool, bad_sizes: bool) {
             ]
         });
         truths[seq as usize % TRUTHS] = target.unwrap_or([f32::NAN; 2]);
+        all_truths[seq as usize % TRUTHS] = truth
+            .vessels()
+            .iter()
+            .map(|v| {
+                [
+                    (v.centroid_px[0] * scale) as f32,
+                    (v.centroid_px[1] * scale) as f32,
+                ]
+            })
+            .collect();
         let capture = monotonic_ns();
         frames
             .publish(|header, pixels| {
@@ -121,6 +138,17 @@ fn frames(ipc: &Ipc, with_attention: bool, bad_sizes: bool) {
                     m.stale_attention,
                     m.confidence.mean_confidence,
                     mask.payload().iter().filter(|&&v| v != 0).count(),
+                );
+            }
+            while let Some(map) = vessel_maps.receive().expect("receive vessel map") {
+                let seq = map.header().trace.seq;
+                let vessels = &all_truths[seq as usize % TRUTHS];
+                let on_map = |[x, y]: [f32; 2]| map.payload()[y as usize * SEG + x as usize] != 0;
+                println!(
+                    "vessel-map seq={seq} set={} vessels={} covered={}",
+                    map.payload().iter().filter(|&&v| v != 0).count(),
+                    vessels.len(),
+                    vessels.iter().filter(|&&c| on_map(c)).count(),
                 );
             }
             masks.wait(Duration::from_millis(10));

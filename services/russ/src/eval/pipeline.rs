@@ -368,7 +368,8 @@ impl Replay {
             self.assembler.add_heatmap(t as u64, &self.gaze)?;
             self.assembler.write_window(&mut self.window)?;
             let gaze_frames = self.window.len() / 2;
-            self.drift.correct_frames(&mut self.window[..gaze_frames])?;
+            self.drift
+                .correct_frames(t as u64, &mut self.window[..gaze_frames])?;
             let ring = self.attention.len();
             estimator.estimate(&self.window, &mut self.attention[t % ring])?;
             let lag = ring - 1;
