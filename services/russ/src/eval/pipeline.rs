@@ -165,13 +165,13 @@ impl Models {
             return "off".into();
         }
         format!(
-            "on (a vessel map every {every} frame(s), {} voting fixation frames before the \
-             first correction, offsets up to {} px)",
-            d.min_fixations, d.max_offset_px
+            "on (a vessel map every {every} frame(s), in force {} frame(s) after its frame, {} \
+             voting fixation frames before the first correction, offsets up to {} px)",
+            d.map_lag_frames, d.min_fixations, d.max_offset_px
         )
     }
 
-    /// Frames between the segmenter's vessel maps (`models.vessel_map_every_frames`; 0: none).
+    /// Frames between the vessel maps (`models.vessel_map_every_frames`; 0: none).
     pub fn vessel_map_every_frames(&self) -> usize {
         self.config.models.vessel_map_every_frames as usize
     }
@@ -295,7 +295,8 @@ pub fn gaze_heatmap(
 /// estimator turns the window into attention, the segmenter segments frame `t` with it and its
 /// mask is fed back. `on_frame(t, attention, mask)` sees every frame, with the attention the
 /// segmenter used. Every `models.vessel_map_every_frames` the segmenter also segments the
-/// frame with no attention, after its mask, and the drift correction votes with that map.
+/// frame with no attention, as the vessel-map service does, and the drift correction votes with
+/// that map (in force `map_lag_frames` later, as in the history).
 ///
 /// With an attention lag of `k` frames the segmenter segments frame `t` with the attention of
 /// frame `t - k` (all zeros before that), as the live segmenter does with
