@@ -296,7 +296,7 @@ pub struct VesselMaskHeader {
     pub gaze: GazePresence,
 }
 
-/// Header of a vessel map: the segmenter's mask of a frame for an all-zero attention (every
+/// Header of a vessel map: the segmenter model's mask of a frame for an all-zero attention (every
 /// vessel it finds), for the history's drift correction; payload: `width * height` u8 (0 or 1).
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
