@@ -387,3 +387,28 @@ fn when_the_vessel_maps_stop_the_history_waits_for_one_and_then_keeps_the_correc
     drop(feed);
     cleanup(&domain);
 }
+
+#[test]
+fn with_the_drift_correction_off_the_history_neither_moves_the_gaze_nor_waits_for_vessel_maps() {
+    let domain = unique_domain("drift-off");
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "\n[history.drift_correction]\nenabled = false");
+    let history = service("russ-history", &config, &domain);
+    let feed = gaze_peer(&["drift", &domain, SIDE, FRAMES, "3", "-2", "120"]);
+    let last = feed.expect_line(WAIT, "a window after the last map", |l| {
+        l.starts_with("drift ") && field(l, "seq") >= 160
+    });
+    let (g, v) = (point(&last, "gaze"), point(&last, "vessel"));
+    assert!(
+        (g[0] - v[0] - 3.0).abs() < 0.3 && (g[1] - v[1] + 2.0).abs() < 0.3,
+        "the gaze was moved: {last}"
+    );
+    history.signal(libc::SIGTERM);
+    let counters = history.expect_line(WAIT, "final counters", |l| {
+        l.starts_with("history counters:")
+    });
+    assert_eq!(field(&counters, "late_vessel_maps"), 0, "{counters}");
+    assert_eq!(field(&counters, "drift_votes"), 0, "{counters}");
+    drop(feed);
+    cleanup(&domain);
+}

@@ -51,6 +51,8 @@ pub struct HistoryService {
     mask_wait_ns: u64,
     /// Heatmaps whose previous frame's mask did not come in time.
     late_masks: u64,
+    /// The drift correction is on (off, it reads no maps and no window waits for one).
+    drift_enabled: bool,
     map_lag_frames: u64,
     map_wait_ns: u64,
     /// The maps' schedule, from the newest map's header (0 until a map came).
@@ -114,6 +116,7 @@ impl Service for HistoryService {
             mask_wait_ns: config.history.mask_wait_ms * 1_000_000,
             late_masks: 0,
             map_lag_frames: config.history.drift_correction.map_lag_frames,
+            drift_enabled: config.history.drift_correction.enabled,
             map_wait_ns: config.history.drift_correction.map_wait_ms * 1_000_000,
             map_every_frames: 0,
             maps_late: false,
@@ -235,7 +238,7 @@ impl HistoryService {
         let Some(newest_in_force) = seq.checked_sub(self.map_lag_frames) else {
             return;
         };
-        if every == 0 || self.maps_late {
+        if !self.drift_enabled || every == 0 || self.maps_late {
             return;
         }
         let due = newest_in_force - newest_in_force % every;
