@@ -51,9 +51,6 @@ pub struct HistoryService {
     mask_wait_ns: u64,
     /// Heatmaps whose previous frame's mask did not come in time.
     late_masks: u64,
-    /// The drift correction is on (off, it reads no maps and no window waits for one).
-    drift_enabled: bool,
-    map_lag_frames: u64,
     map_wait_ns: u64,
     /// The maps' schedule, from the newest map's header (0 until a map came).
     map_every_frames: u64,
@@ -115,8 +112,6 @@ impl Service for HistoryService {
             windows_superseded: 0,
             mask_wait_ns: config.history.mask_wait_ms * 1_000_000,
             late_masks: 0,
-            map_lag_frames: config.history.drift_correction.map_lag_frames,
-            drift_enabled: config.history.drift_correction.enabled,
             map_wait_ns: config.history.drift_correction.map_wait_ms * 1_000_000,
             map_every_frames: 0,
             maps_late: false,
@@ -230,22 +225,14 @@ impl HistoryService {
         }
     }
 
-    /// Takes queued vessel maps until the one the window of frame `seq` must include (the
-    /// newest due at `seq - map_lag_frames`) has voted, or `deadline_ns` passes.
+    /// Takes queued vessel maps until the window of frame `seq` lacks none its offset must
+    /// include, or `deadline_ns` passes.
     fn await_vessel_map(&mut self, seq: u64, deadline_ns: u64) {
         self.take_vessel_maps();
-        let every = self.map_every_frames;
-        let Some(newest_in_force) = seq.checked_sub(self.map_lag_frames) else {
-            return;
-        };
-        if !self.drift_enabled || every == 0 || self.maps_late {
+        if self.maps_late {
             return;
         }
-        let due = newest_in_force - newest_in_force % every;
-        loop {
-            if self.drift.last_map_seq().is_some_and(|s| s >= due) {
-                return;
-            }
+        while self.drift.lacks_map_for(seq, self.map_every_frames) {
             let now = monotonic_ns();
             if now >= deadline_ns {
                 self.late_vessel_maps += 1;

@@ -12,6 +12,7 @@
 
 use russ_ipc::{ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, channels};
 use russ_perception::ModelsConfig;
+use russ_perception::drift::vessel_map_due;
 use russ_perception::segmenter::{Segmenter, SegmenterError};
 use russ_service::{Context, Reporter, STEP_WAIT, Service, Step};
 
@@ -104,7 +105,7 @@ impl Service for VesselMapService {
         let header = *frame.header();
         let seq = header.trace.seq;
         self.count_missed_before(seq);
-        if !seq.is_multiple_of(self.every_frames) {
+        if !vessel_map_due(seq, self.every_frames) {
             return Ok(Step::Continue);
         }
         if let Err(problem) = header.check_size(self.frame_size) {

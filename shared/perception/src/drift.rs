@@ -178,9 +178,18 @@ impl GazeDriftCorrector {
         Ok(())
     }
 
-    /// The newest vessel map's sequence number, if any came.
-    pub fn last_map_seq(&self) -> Option<u64> {
-        self.last_map_seq
+    /// Whether the offset of the window of frame `window_seq` must still include a vessel map
+    /// that has not come: the newest due at `window_seq - map_lag_frames`, with a map every
+    /// `every_frames` ([`vessel_map_due`]; 0: none is coming). False with the correction off.
+    pub fn lacks_map_for(&self, window_seq: u64, every_frames: u64) -> bool {
+        if !self.params.enabled || every_frames == 0 {
+            return false;
+        }
+        let Some(newest) = window_seq.checked_sub(self.params.map_lag_frames) else {
+            return false;
+        };
+        let due = newest - newest % every_frames;
+        self.last_map_seq.is_none_or(|seq| seq < due)
     }
 
     /// Moves every heatmap of `frames` (whole `heatmap_side^2` frames, the gaze half of the
@@ -380,6 +389,13 @@ impl GazeDriftCorrector {
             (at[1] - r as f32) / self.scale,
         ]
     }
+}
+
+/// The vessel maps' schedule: frame `seq` has one when its number is a multiple of
+/// `every_frames` (`models.vessel_map_every_frames`; 0: no frame has one). Fixed by the
+/// frames' numbers so that which maps exist does not depend on how fast they were made.
+pub fn vessel_map_due(seq: u64, every_frames: u64) -> bool {
+    every_frames > 0 && seq.is_multiple_of(every_frames)
 }
 
 /// Refuses a `what` of frame `seq` that is not `side^2` values.
@@ -666,6 +682,34 @@ mod tests {
                 assert_eq!(early.offset_px(), want, "window {window}");
             }
         }
+    }
+
+    #[test]
+    fn a_window_lacks_the_newest_map_due_map_lag_frames_before_it_until_that_map_came() {
+        let params = DriftCorrectionParams::default();
+        let lag = params.map_lag_frames;
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let map = vessels(&[[20.0, 18.0]], 3.0);
+        // Maps every 3rd frame: window 20 + lag needs the map of frame 18.
+        assert!(!c.lacks_map_for(lag - 1, 3), "no frame that old yet");
+        assert!(c.lacks_map_for(20 + lag, 3));
+        c.observe_vessels(15, &map).unwrap();
+        assert!(c.lacks_map_for(20 + lag, 3));
+        c.observe_vessels(18, &map).unwrap();
+        assert!(!c.lacks_map_for(20 + lag, 3));
+        assert!(c.lacks_map_for(21 + lag, 3), "frame 21 is due");
+        assert!(!c.lacks_map_for(21 + lag, 0), "no maps are coming");
+        let off = DriftCorrectionParams {
+            enabled: false,
+            ..params
+        };
+        let c = GazeDriftCorrector::new(&off, HEATMAP, MAP).unwrap();
+        assert!(
+            !c.lacks_map_for(100, 3),
+            "the correction off waits for nothing"
+        );
+        assert!(vessel_map_due(0, 3) && vessel_map_due(9, 3) && !vessel_map_due(10, 3));
+        assert!(!vessel_map_due(0, 0));
     }
 
     #[test]

@@ -7,7 +7,7 @@ use super::EvalError;
 use super::data::{RealFrame, SimSweep};
 use russ_infer::{Manifest, Model, ModelEntry, ModelRole, Runtime, Variant};
 use russ_perception::SegmenterMode;
-use russ_perception::drift::GazeDriftCorrector;
+use russ_perception::drift::{GazeDriftCorrector, vessel_map_due};
 use russ_perception::estimator::{
     AttentionEstimator, EstimatorSizes, HeuristicEstimator, ModelEstimator,
 };
@@ -172,8 +172,8 @@ impl Models {
     }
 
     /// Frames between the vessel maps (`models.vessel_map_every_frames`; 0: none).
-    pub fn vessel_map_every_frames(&self) -> usize {
-        self.config.models.vessel_map_every_frames as usize
+    pub fn vessel_map_every_frames(&self) -> u64 {
+        self.config.models.vessel_map_every_frames
     }
 
     pub fn window_assembler(&self) -> Result<WindowAssembler, EvalError> {
@@ -308,7 +308,7 @@ pub struct Replay {
     /// A fresh corrector, copied at the start of every recording.
     empty_drift: GazeDriftCorrector,
     drift: GazeDriftCorrector,
-    vessel_map_every_frames: usize,
+    vessel_map_every_frames: u64,
     vessel_map: Vec<u8>,
     window: Vec<f32>,
     gaze: Vec<f32>,
@@ -386,8 +386,7 @@ impl Replay {
             segmenter.segment(frame, spacing_mm, Some(attention), &mut self.mask)?;
             self.assembler.add_mask(t as u64, &self.mask)?;
             on_frame(t, attention, &self.mask);
-            let every = self.vessel_map_every_frames;
-            if every > 0 && t % every == 0 {
+            if vessel_map_due(t as u64, self.vessel_map_every_frames) {
                 segmenter.segment(frame, spacing_mm, None, &mut self.vessel_map)?;
                 self.drift.observe_vessels(t as u64, &self.vessel_map)?;
             }
