@@ -348,12 +348,20 @@ pub struct DriftCorrectionParams {
     /// Frames over which old votes fade to 1/e. Default 600 (20 s at 30 fps: a calibration
     /// error drifts over minutes, and a scan's scene changes within seconds).
     pub memory_frames: u32,
-    /// Fixation frames that must have voted before the first correction. Default 30 (about
-    /// 3 s of vessel maps every 3rd frame). Fewer correct a large offset sooner, but a
-    /// correction from a few fixations can be wrong, and a wrong one moves the gaze onto
-    /// another vessel: with 5, a noisy tracker's deep-vessel Dice fell from 0.899 to 0.825
-    /// (models/README.md, Evaluation).
+    /// Fixation frames that must have voted before the first correction, unless
+    /// `confirm_fixations` confirmed it sooner. Default 30 (about 3 s of vessel maps every 3rd
+    /// frame). A correction from a few fixations can be wrong, and a wrong one moves the gaze
+    /// onto another vessel: started after 5 unconfirmed ones, a noisy tracker's deep-vessel
+    /// Dice fell from 0.899 to 0.825 (models/README.md, Evaluation).
     pub min_fixations: u32,
+    /// A correction starts before `min_fixations` once the votes' peak has predicted where
+    /// this many fixations in a row landed (each new fixation, moved by minus the peak found
+    /// without it, lies on a vessel of its map), at least one of them at a gaze place
+    /// `confirm_distance_px` away from where that run began. Default 3; 0: only
+    /// `min_fixations` starts it.
+    pub confirm_fixations: u32,
+    /// See `confirm_fixations`, px. Default 3 (1.8 mm: beyond a fixation's jitter).
+    pub confirm_distance_px: f32,
     /// Largest move of the gaze centroid from one frame to the next that is still a fixation,
     /// px. Default 1.5 (a saccade moves it by several px a frame).
     pub max_step_px: f32,
@@ -375,6 +383,8 @@ impl Default for DriftCorrectionParams {
             max_offset_px: 9.0,
             memory_frames: 600,
             min_fixations: 30,
+            confirm_fixations: 3,
+            confirm_distance_px: 3.0,
             max_step_px: 1.5,
             map_lag_frames: 6,
             map_wait_ms: 10,
@@ -394,6 +404,18 @@ impl Validate for DriftCorrectionParams {
         p.range(key(at, "max_offset_px"), self.max_offset_px, 0.5, 32.0);
         p.range(key(at, "memory_frames"), self.memory_frames, 1, 100_000);
         p.range(key(at, "min_fixations"), self.min_fixations, 1, 100_000);
+        p.range(
+            key(at, "confirm_fixations"),
+            self.confirm_fixations,
+            0,
+            100_000,
+        );
+        p.range(
+            key(at, "confirm_distance_px"),
+            self.confirm_distance_px,
+            0.0,
+            32.0,
+        );
         p.range(key(at, "max_step_px"), self.max_step_px, 0.1, 16.0);
         p.range(
             key(at, "map_lag_frames"),

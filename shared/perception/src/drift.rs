@@ -17,8 +17,12 @@
 //! zero (of two equally supported offsets the smaller is the likelier calibration error) and
 //! refined to subpixel by mean shift on the votes. Every history window's gaze frames are then
 //! moved by minus that offset, so the estimator and the segmenter see the gaze where the
-//! operator looks. Until `min_fixations` fixation frames have voted the offset is zero: no
-//! evidence, no correction.
+//! operator looks. Until `min_fixations` fixation frames have voted the offset is zero (no
+//! evidence, no correction), unless fewer confirmed it: the peak found with the
+//! votes so far predicts where the next fixation lands (moved by minus the peak, it lies on a
+//! vessel of its map), and once `confirm_fixations` fixations in a row were predicted, one of
+//! them at a new gaze place, the correction starts. A peak set by one ambiguous fixation (the
+//! gaze between two vessels) predicts the next fixation elsewhere wrongly and waits.
 //!
 //! A frame counts as a fixation when its heatmap has mass and its centroid moved at most
 //! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
@@ -59,6 +63,16 @@ const MODE_WINDOW_PX: f32 = 2.5;
 /// Most mean-shift steps per update (it converges in two or three).
 const MODE_SHIFT_STEPS: usize = 8;
 
+/// Fixations in a row whose landing the peak predicted (see the module doc).
+#[derive(Debug, Clone, Copy)]
+struct PredictedRun {
+    /// Where the first of them looked, px of the vessel map.
+    origin: [f32; 2],
+    count: u32,
+    /// One of them looked `confirm_distance_px` or farther from `origin`.
+    moved: bool,
+}
+
 /// The gaze of one frame, in px of the vessel map.
 #[derive(Debug, Clone, Copy)]
 struct Fixation {
@@ -82,6 +96,8 @@ pub struct GazeDriftCorrector {
     prior: Vec<f32>,
     /// Fixation frames voted so far, faded as the votes are.
     evidence: f32,
+    /// The fixations the peak predicted, until one it did not.
+    run: Option<PredictedRun>,
     /// Sequence number of the last vote, for the fading.
     last_vote_seq: Option<u64>,
     /// The previous heatmap's centroid (heatmap px) and sequence number.
@@ -147,6 +163,7 @@ impl GazeDriftCorrector {
             votes: vec![0.0; n * n],
             prior,
             evidence: 0.0,
+            run: None,
             last_vote_seq: None,
             previous: None,
             fixations: [None; FIXATION_SLOTS],
@@ -264,6 +281,7 @@ impl GazeDriftCorrector {
             return previous;
         };
         let g = fixation.centroid;
+        let confirmed = self.confirms(g, map);
         let fade = match self.last_vote_seq {
             Some(last) if seq > last => {
                 (-((seq - last) as f32) / self.params.memory_frames as f32).exp()
@@ -308,11 +326,58 @@ impl GazeDriftCorrector {
             self.evidence += 1.0;
             self.counters.votes += 1;
         }
-        if self.evidence >= self.params.min_fixations as f32 {
+        if confirmed || self.evidence >= self.params.min_fixations as f32 {
             self.peak()
         } else {
             previous
         }
+    }
+
+    /// Whether the fixation at `g` (px of `map`) confirms the peak of the earlier votes: it is
+    /// the last of `confirm_fixations` in a row that the peak predicted, one of them at a new
+    /// place. Predicts only before `min_fixations` (after that the peak needs no confirming).
+    fn confirms(&mut self, g: [f32; 2], map: &[u8]) -> bool {
+        let needed = self.params.confirm_fixations;
+        if needed == 0 || self.evidence <= 0.0 || self.evidence >= self.params.min_fixations as f32
+        {
+            return false;
+        }
+        let p = self.peak();
+        let landing = [g[0] - p[0] * self.scale, g[1] - p[1] * self.scale];
+        if !self.vessel_near(landing, map) {
+            self.run = None;
+            return false;
+        }
+        let far = self.params.confirm_distance_px * self.scale;
+        let run = self.run.get_or_insert(PredictedRun {
+            origin: g,
+            count: 0,
+            moved: false,
+        });
+        run.count += 1;
+        let (dx, dy) = (g[0] - run.origin[0], g[1] - run.origin[1]);
+        run.moved |= dx * dx + dy * dy >= far * far;
+        run.count >= needed && run.moved
+    }
+
+    /// Whether `map` has a vessel pixel within one heatmap px of `at` (px of the map).
+    fn vessel_near(&self, at: [f32; 2], map: &[u8]) -> bool {
+        let side = self.map_side as i32;
+        let reach = self.scale;
+        let (x0, x1) = (
+            (at[0] - reach).floor() as i32,
+            (at[0] + reach).floor() as i32,
+        );
+        let (y0, y1) = (
+            (at[1] - reach).floor() as i32,
+            (at[1] + reach).floor() as i32,
+        );
+        (y0.max(0)..=y1.min(side - 1)).any(|y| {
+            (x0.max(0)..=x1.min(side - 1)).any(|x| {
+                let (cx, cy) = (x as f32 + 0.5 - at[0], y as f32 + 0.5 - at[1]);
+                cx * cx + cy * cy <= reach * reach && map[(y * side + x) as usize] != 0
+            })
+        })
     }
 
     /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
@@ -572,9 +637,97 @@ mod tests {
         let (c, seen, looked) = scan(&params, [3.0, 2.0], 300, false);
         assert_eq!(c.offset_px(), [0.0, 0.0]);
         assert!(distance(seen, [looked[0] + 3.0, looked[1] + 2.0]) < 1.0);
-        // 25 frames hold fewer fixation frames than `min_fixations`.
-        let (c, _, _) = scan(&params, [3.0, 2.0], 25, true);
+        // 25 frames hold fewer fixation frames than `min_fixations` (and without confirming
+        // fixations nothing else starts the correction).
+        let unconfirmed = DriftCorrectionParams {
+            confirm_fixations: 0,
+            ..params
+        };
+        let (c, _, _) = scan(&unconfirmed, [3.0, 2.0], 25, true);
         assert_eq!(c.offset_px(), [0.0, 0.0], "{:?}", c.counters());
+    }
+
+    /// Fixates `at` (heatmap px) in frames `frames` with `map` every frame; returns the offset
+    /// in force after each.
+    fn fixate(
+        c: &mut GazeDriftCorrector,
+        frames: std::ops::Range<u64>,
+        at: [f32; 2],
+        map: &[u8],
+    ) -> Vec<[f32; 2]> {
+        let mut out = vec![0.0; HEATMAP * HEATMAP];
+        frames
+            .map(|seq| {
+                out.copy_from_slice(&gaze(at));
+                c.observe_gaze(seq, &out).unwrap();
+                c.observe_vessels(seq, map).unwrap();
+                c.correct_frames(seq, &mut out).unwrap();
+                c.offset_px()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_peak_that_predicts_fixations_at_two_places_starts_the_correction_before_min_fixations() {
+        let params = DriftCorrectionParams::default();
+        // Two vessels 13 px apart (heatmap px 10, 9 and 10, 22), the tracker 3 px right.
+        let map = vessels(&[[20.0, 18.0], [20.0, 44.0]], 3.0);
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut offsets = fixate(&mut c, 0..10, [13.0, 9.0], &map);
+        offsets.extend(fixate(&mut c, 10..30, [13.0, 22.0], &map));
+        assert!(c.counters().votes < u64::from(params.min_fixations));
+        let first = offsets.iter().position(|o| *o != [0.0, 0.0]);
+        // Confirmed by the first fixation at the second place (frame 10 is the saccade to it),
+        // in force `map_lag_frames` later.
+        assert_eq!(
+            first,
+            Some(11 + params.map_lag_frames as usize),
+            "{offsets:?}"
+        );
+        assert!(
+            distance(c.offset_px(), [3.0, 0.0]) < 0.3,
+            "{:?}",
+            c.offset_px()
+        );
+
+        let mut unconfirmed = GazeDriftCorrector::new(
+            &DriftCorrectionParams {
+                confirm_fixations: 0,
+                ..params
+            },
+            HEATMAP,
+            MAP,
+        )
+        .unwrap();
+        fixate(&mut unconfirmed, 0..10, [13.0, 9.0], &map);
+        fixate(&mut unconfirmed, 10..30, [13.0, 22.0], &map);
+        assert_eq!(unconfirmed.offset_px(), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_mispredicted_fixation_restarts_the_confirmation() {
+        let params = DriftCorrectionParams::default();
+        let lag = params.map_lag_frames as usize;
+        // The tracker is 3 px right. The first fixation, on vessel A (10, 9), lands between A
+        // and vessel B (15, 9): B's offset (-2, 0) is the smaller and wins the first peak.
+        let ab = vessels(&[[20.0, 18.0], [30.0, 18.0]], 3.0);
+        // Then vessel C (10, 22), alone: that peak puts its first fixation frame at (15, 22),
+        // on no vessel, and the later ones there confirm the corrected peak (3, 0) only when
+        // the gaze is back at A, a new place.
+        let c_only = vessels(&[[20.0, 44.0]], 3.0);
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut offsets = fixate(&mut c, 0..10, [13.0, 9.0], &ab);
+        offsets.extend(fixate(&mut c, 10..20, [13.0, 22.0], &c_only));
+        offsets.extend(fixate(&mut c, 20..30, [13.0, 9.0], &ab));
+        assert!(c.counters().votes < u64::from(params.min_fixations));
+        let first = offsets.iter().position(|o| *o != [0.0, 0.0]);
+        // Frame 20 is the saccade back to A.
+        assert_eq!(first, Some(21 + lag), "{offsets:?}");
+        assert!(
+            distance(c.offset_px(), [3.0, 0.0]) < 0.3,
+            "{:?}",
+            c.offset_px()
+        );
     }
 
     #[test]

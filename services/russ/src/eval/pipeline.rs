@@ -166,8 +166,13 @@ impl Models {
         }
         format!(
             "on (a vessel map every {every} frame(s), in force {} frame(s) after its frame, {} \
-             voting fixation frames before the first correction, offsets up to {} px)",
-            d.map_lag_frames, d.min_fixations, d.max_offset_px
+             voting fixation frames before the first correction or {} predicted ones, one {} px \
+             from the first, offsets up to {} px)",
+            d.map_lag_frames,
+            d.min_fixations,
+            d.confirm_fixations,
+            d.confirm_distance_px,
+            d.max_offset_px
         )
     }
 
