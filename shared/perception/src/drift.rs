@@ -60,6 +60,12 @@ const PENDING_OFFSETS: usize = 32;
 /// heatmap: about a vessel's radius plus the spread of landing points (1.5 mm).
 const MODE_WINDOW_PX: f32 = 2.5;
 
+/// How far from a vessel of its map a fixation may land and still count as predicted by the
+/// peak, px of the heatmap (1.5 mm): the landing points of fixations spread by about 0.8 mm
+/// about a vessel's centre, and the peak itself is off by a fraction of that, while a wrong peak
+/// is off by the distance between two vessels.
+const LANDING_REACH_PX: f32 = 2.5;
+
 /// Most mean-shift steps per update (it converges in two or three).
 const MODE_SHIFT_STEPS: usize = 8;
 
@@ -360,10 +366,10 @@ impl GazeDriftCorrector {
         run.count >= needed && run.moved
     }
 
-    /// Whether `map` has a vessel pixel within one heatmap px of `at` (px of the map).
+    /// Whether `map` has a vessel pixel within [`LANDING_REACH_PX`] of `at` (px of the map).
     fn vessel_near(&self, at: [f32; 2], map: &[u8]) -> bool {
         let side = self.map_side as i32;
-        let reach = self.scale;
+        let reach = LANDING_REACH_PX * self.scale;
         let (x0, x1) = (
             (at[0] - reach).floor() as i32,
             (at[0] + reach).floor() as i32,
