@@ -356,7 +356,7 @@ pub struct DriftCorrectionParams {
     pub min_fixations: u32,
     /// A correction starts before `min_fixations` once the votes' peak has predicted where
     /// this many fixations in a row landed (each new fixation, moved by minus the peak found
-    /// without it, lies on a vessel of its map), at least one of them at a gaze place
+    /// without it, lands within 1.5 mm of a vessel of its map), at least one of them at a place
     /// `confirm_distance_px` away from where that run began. Default 3; 0: only
     /// `min_fixations` starts it.
     pub confirm_fixations: u32,

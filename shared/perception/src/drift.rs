@@ -18,11 +18,12 @@
 //! refined to subpixel by mean shift on the votes. Every history window's gaze frames are then
 //! moved by minus that offset, so the estimator and the segmenter see the gaze where the
 //! operator looks. Until `min_fixations` fixation frames have voted the offset is zero (no
-//! evidence, no correction), unless fewer confirmed it: the peak found with the
-//! votes so far predicts where the next fixation lands (moved by minus the peak, it lies on a
-//! vessel of its map), and once `confirm_fixations` fixations in a row were predicted, one of
-//! them at a new gaze place, the correction starts. A peak set by one ambiguous fixation (the
-//! gaze between two vessels) predicts the next fixation elsewhere wrongly and waits.
+//! evidence, no correction), unless fewer confirmed it: the peak found with the votes so far
+//! predicts where the next fixation lands (moved by minus the peak, it lies within
+//! [`LANDING_REACH_PX`] of a vessel of its map), and once `confirm_fixations` fixations in a
+//! row were predicted, one of them at a new gaze place, the correction starts. A peak set by
+//! one ambiguous fixation (the gaze between two vessels) predicts the next fixation elsewhere
+//! wrongly and waits.
 //!
 //! A frame counts as a fixation when its heatmap has mass and its centroid moved at most
 //! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
