@@ -91,13 +91,14 @@ fn broken_configs_name_their_problems() {
         (
             "out_of_range.toml",
             &[
-                "6 invalid values",
+                "7 invalid values",
                 "`system.budget_ms` = -1: allowed is a value in [1, 1000]",
                 "`system.domain` = \"bad domain!\"",
                 "`supervisor.heartbeat_timeout_ms` = 5",
                 "`sizes.frame_width` = 10000",
                 "`sizes.segmenter_size` = 100: allowed is a multiple of 16",
                 "`services.grabber.restart_window_s` = 0",
+                "`services.grabber.heartbeat_timeout_ms` = 50: allowed is a value in [100, 600000]",
             ],
         ),
         (

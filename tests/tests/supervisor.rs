@@ -186,6 +186,46 @@ fn a_hung_service_is_killed_and_restarted() {
 }
 
 #[test]
+fn a_starved_service_with_a_heartbeat_timeout_of_its_own_outlasts_the_silence_that_kills_another() {
+    // Both go silent for 1.2 s, twice the system's heartbeat timeout.
+    let sys = system(
+        "starve",
+        &[
+            ("patient", "starve", 1200, "heartbeat_timeout_ms = 3000"),
+            ("impatient", "starve", 1200, "max_restarts = 10"),
+        ],
+    );
+    let russ = up(&sys);
+    let first = wait_for(&sys, "patient", "heartbeats", |s| {
+        s["heartbeat_age_ms"].is_u64()
+    });
+    wait_for(
+        &sys,
+        "impatient",
+        "a restart after a missed heartbeat",
+        |s| {
+            s["restarts"].as_u64().unwrap_or(0) >= 1
+                && s["last_exit"]
+                    .as_str()
+                    .is_some_and(|e| e.contains("no heartbeat"))
+        },
+    );
+    wait_for(&sys, "patient", "silent past the system's timeout", |s| {
+        s["heartbeat_age_ms"].as_u64().is_some_and(|a| a > 800)
+    });
+    let after = wait_for(&sys, "patient", "beating again", |s| {
+        s["heartbeat_age_ms"].as_u64().is_some_and(|a| a < 300)
+    });
+    assert_eq!(
+        after["pid"], first["pid"],
+        "the starved service was restarted"
+    );
+    assert_eq!(after["restarts"], 0, "{after}");
+    assert_eq!(after["state"], "running", "{after}");
+    stop(russ, &sys);
+}
+
+#[test]
 fn a_service_whose_work_loop_stalls_behind_live_heartbeats_is_killed_and_restarted() {
     let sys = system("stall", &[("staller", "stall", 300, "max_restarts = 10")]);
     let russ = up(&sys);

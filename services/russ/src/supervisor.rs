@@ -4,7 +4,8 @@
 //! supervisor, which then stops the children in order (SIGTERM, then SIGKILL after the grace
 //! period). Children also get SIGTERM from the kernel if the supervisor dies
 //! (`PR_SET_PDEATHSIG`), so no service outlives it. A child is restarted according to its
-//! policy with exponential backoff, killed and restarted when its heartbeats stop, and given up
+//! policy with exponential backoff, killed and restarted when its heartbeats stop (for
+//! `supervisor.heartbeat_timeout_ms`, or the service's own `heartbeat_timeout_ms`), and given up
 //! on after `max_restarts` restarts inside `restart_window_s`.
 
 use crate::status::{ServiceStatus, SystemStatus, write_status};
@@ -374,9 +375,11 @@ impl Supervisor {
     }
 
     fn reap_and_watch(&mut self) {
-        let timeout = Duration::from_millis(self.config.supervisor.heartbeat_timeout_ms);
+        let default_timeout = self.config.supervisor.heartbeat_timeout_ms;
         let grace = Duration::from_millis(self.config.supervisor.startup_grace_ms);
         for s in &mut self.services {
+            let timeout =
+                Duration::from_millis(s.spec.heartbeat_timeout_ms.unwrap_or(default_timeout));
             let Some(child) = s.child.as_mut() else {
                 continue;
             };
@@ -412,7 +415,6 @@ impl Supervisor {
                                 silent_for.max(timeout).as_millis()
                             )
                         };
-                        eprintln!("russ up: {}: {why}", s.name);
                         s.after_exit(why, true);
                     }
                 }

@@ -129,6 +129,10 @@ pub struct ServiceSpec {
     /// the service warns and keeps 0 without it). Part of the CPU plan: the stages on the
     /// frame-to-command path run ahead of those beside it.
     pub nice: Option<i32>,
+    /// This service's own `supervisor.heartbeat_timeout_ms`, ms. For a service that runs on
+    /// what the others leave (a high nice value): under load it is starved for seconds, which
+    /// is not hung, and killing it for that would only throw away its work.
+    pub heartbeat_timeout_ms: Option<u64>,
     /// Program and arguments; empty means the binary `russ-<name>` beside `russ`.
     pub command: Vec<String>,
     /// For a service with a `command`: the channels it publishes (iceoryx2 names such as
@@ -147,6 +151,7 @@ impl Default for ServiceSpec {
             restart_window_s: 60,
             cpu: None,
             nice: None,
+            heartbeat_timeout_ms: None,
             command: Vec::new(),
             publishes: Vec::new(),
             subscribes: Vec::new(),
@@ -194,6 +199,9 @@ impl Validate for ServiceSpec {
         }
         if let Some(nice) = self.nice {
             p.range(key(at, "nice"), nice, -20, 19);
+        }
+        if let Some(timeout) = self.heartbeat_timeout_ms {
+            p.range(key(at, "heartbeat_timeout_ms"), timeout, 100, 600_000);
         }
     }
 }

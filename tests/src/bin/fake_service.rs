@@ -5,6 +5,8 @@
 //! - `healthy`: keeps going until SIGTERM, then exits 0;
 //! - `crash`: exits with status 3;
 //! - `hang`: stops sending heartbeats and sleeps (still answering SIGTERM);
+//! - `starve`: sends no heartbeat from `AFTER_MS` to twice `AFTER_MS`, then beats again, as a
+//!   process at a high nice value does while the others take every core;
 //! - `stall`: keeps sending heartbeats, but its work-loop count stops growing (a dead worker
 //!   thread behind a live main thread);
 //! - `ignore-term`: keeps beating but never stops on SIGTERM (only SIGKILL ends it).
@@ -26,12 +28,17 @@ fn main() {
     let mut work = 0u64;
     loop {
         let late = t0.elapsed() >= after;
+        let silent = match mode.as_str() {
+            "hang" => late,
+            "starve" => late && t0.elapsed() < 2 * after,
+            _ => false,
+        };
         if !(mode == "stall" && late) {
             work += 1;
         }
         match mode.as_str() {
             "crash" if late => std::process::exit(3),
-            "hang" if late => {
+            _ if silent => {
                 if !rt.running() {
                     return;
                 }
