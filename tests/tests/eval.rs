@@ -328,6 +328,57 @@ fn eval_estimator_with_the_training_profile_replays_the_stored_recordings() {
     assert!(err.contains("no operator profile `sleepy`"), "{err}");
 }
 
+/// `--contact-s` replays the recording's first frames before it, unscored: the same frames are
+/// scored as without it, the report says so, and a negative duration is refused by name.
+#[test]
+fn eval_estimator_scores_the_same_frames_after_a_contact_phase_and_says_it_had_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("sim");
+    let data_s = data.to_str().unwrap();
+    let manifest = manifest();
+    let manifest_s = manifest.to_str().unwrap();
+    gaze_dataset(
+        data_s,
+        &["--volunteers", "1", "--frames-per-sweep", "60"],
+        "1",
+        "5",
+    );
+    let run = |name: &str, extra: &[&str]| {
+        eval_estimator(data_s, manifest_s, &dir.path().join(name), extra)
+    };
+    let cold = run("cold", &[]);
+    let warm = run("warm", &["--contact-s", "1"]);
+    assert_eq!(cold["run"]["sim"]["contact_s"], 0.0);
+    assert_eq!(warm["run"]["sim"]["contact_s"], 1.0);
+    for (c, w) in cold["sources"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(warm["sources"].as_array().unwrap())
+    {
+        assert_eq!(c["source"], w["source"]);
+        let frames = c["frames_with_intention"].as_u64().unwrap();
+        assert!(frames > 0, "{c}");
+        assert_eq!(w["frames_with_intention"].as_u64(), Some(frames), "{w}");
+        assert_eq!(w["glances"], c["glances"], "{w}\n{c}");
+    }
+    let md = std::fs::read_to_string(dir.path().join("warm/estimator.md")).unwrap();
+    assert!(md.contains("after a contact phase of 1 s"), "{md}");
+
+    let bad = Command::new(bin("russ"))
+        .args(["eval", "estimator", "--data", data_s, "--contact-s=-1"])
+        .args(["--manifest", manifest_s, "--out"])
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--contact-s -1: expected seconds in [0, 60]"),
+        "{err}"
+    );
+}
+
 /// What models/README.md's tables claim of the shipped estimator-lite, on a held-out volunteer
 /// of a dataset generated here (seed 2031, never trained on): with its attention the segmenter
 /// scores a higher Dice than with the raw gaze heatmap, and it follows fewer glances.

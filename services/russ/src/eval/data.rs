@@ -102,6 +102,15 @@ impl SimSweep {
         self.len() == 0
     }
 
+    /// Number of frames in the sweep's first `seconds`.
+    pub fn frames_within(&self, seconds: f64) -> usize {
+        let start = self.times_s.first().copied().unwrap_or(0.0);
+        self.times_s
+            .iter()
+            .take_while(|&&t| t - start < seconds)
+            .count()
+    }
+
     /// The mask of vessel `vessel_id` in frame `t` if it is visible (>= [`MIN_INSTANCE_PX`]).
     pub fn visible_mask(&self, t: usize, vessel_id: u8) -> Option<&[u8]> {
         let v = self.vessel_ids.iter().position(|&id| id == vessel_id)?;

@@ -106,9 +106,30 @@ pub struct CommonArgs {
     /// training, long-glances, slow-switches, fast-switches, noisy-tracker, calibration-offset).
     #[arg(long)]
     pub operator_profile: Option<String>,
+    /// Seconds of contact phase replayed, unscored, before each recording. Live, the scan
+    /// starts only after the contact phase's force ramp (`(force_setpoint_n - contact_force_n)
+    /// / force_ramp_n_per_s`, 2 s with the default controller), during which the operator
+    /// already looks at the image, the history fills and its drift correction learns. The
+    /// replay stands for it with the recording's own first frames and gaze (over 2 s the probe
+    /// moves 10 mm along the vessel and its cross-section barely changes), then replays the
+    /// recording from its start, scored. 0: a cold start.
+    #[arg(long, default_value_t = 0.0)]
+    pub contact_s: f64,
 }
 
 impl CommonArgs {
+    /// `--contact-s`, checked.
+    fn contact_s(&self) -> Result<f64, EvalError> {
+        if self.contact_s.is_finite() && (0.0..=60.0).contains(&self.contact_s) {
+            Ok(self.contact_s)
+        } else {
+            Err(EvalError::Args(format!(
+                "--contact-s {}: expected seconds in [0, 60]",
+                self.contact_s
+            )))
+        }
+    }
+
     /// The operator whose gaze is replayed: `None` for the dataset's own recordings.
     fn operator(&self) -> Result<Option<russ_gaze::OperatorParams>, EvalError> {
         self.operator_profile
@@ -250,6 +271,7 @@ fn sim_info(
 ) -> SimInfo {
     SimInfo {
         drift_correction: models.drift_description(),
+        contact_s: common.contact_s,
         operator_profile: common
             .operator_profile
             .clone()
@@ -356,6 +378,7 @@ fn eval_sim_seg(
         &args.common,
     );
     let operator = args.common.operator()?;
+    let contact_s = args.common.contact_s()?;
     let side = models.seg_side;
     let n = side * side;
     let mut pair: Option<SegmenterPair> = None;
@@ -366,7 +389,7 @@ fn eval_sim_seg(
     let mut union = vec![0u8; n];
     let mut learned = models.learned_estimator()?;
     let mut heuristic = models.heuristic_estimator()?;
-    let mut replay = Replay::new(models, args.attention_lag_frames)?;
+    let mut replay = Replay::new(models, args.attention_lag_frames, contact_s)?;
     let started = Instant::now();
     for (volunteer, sweep_index) in held_out.sweeps {
         let sweep = index.load(volunteer, sweep_index, side, operator.as_ref())?;
@@ -549,11 +572,12 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
     let held_out = held_out_sweeps(&index, &args.common)?;
     let mut info = sim_info(&models, &args.data, held_out.volunteers, 1, &args.common);
     let operator = args.common.operator()?;
+    let contact_s = args.common.contact_s()?;
     let side = models.seg_side;
     let mut pair: Option<SegmenterPair> = None;
     let mut learned = models.learned_estimator()?;
     let mut heuristic = models.heuristic_estimator()?;
-    let mut replay = Replay::new(&models, 0)?;
+    let mut replay = Replay::new(&models, 0, contact_s)?;
     let mut heatmap = vec![0.0f32; side * side];
     let mut scratch = Vec::new();
     let mut stats: BTreeMap<Source, FollowStats> = BTreeMap::new();

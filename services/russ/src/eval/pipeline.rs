@@ -298,13 +298,13 @@ pub fn gaze_heatmap(
 /// the gaze heatmap of `t` and the newest earlier mask go into the history window (its gaze
 /// moved by the drift correction's offset), the
 /// estimator turns the window into attention, the segmenter segments frame `t` with it and its
-/// mask is fed back. `on_frame(t, attention, mask)` sees every frame, with the attention the
-/// segmenter used. Every `models.vessel_map_every_frames` the segmenter also segments the
+/// mask is fed back. `on_frame(t, attention, mask)` sees every scored frame (all but those of
+/// the contact phase), with the attention the segmenter used. Every `models.vessel_map_every_frames` the segmenter also segments the
 /// frame with no attention, as the vessel-map service does, and the drift correction votes with
 /// that map (in force `map_lag_frames` later, as in the history).
 ///
-/// With an attention lag of `k` frames the segmenter segments frame `t` with the attention of
-/// frame `t - k` (all zeros before that), as the live segmenter does with
+/// With an attention lag of `k` frames the segmenter segments a frame with the attention of
+/// the frame shown `k` before it (all zeros before that), as the live segmenter does with
 /// `models.attention_lag_frames = k`.
 pub struct Replay {
     /// An empty assembler, copied at the start of every recording.
@@ -324,10 +324,16 @@ pub struct Replay {
     no_attention: Vec<f32>,
     mask: Vec<u8>,
     history_side: usize,
+    /// Seconds of contact phase replayed before each recording.
+    contact_s: f64,
 }
 
 impl Replay {
-    pub fn new(models: &Models, attention_lag_frames: usize) -> Result<Self, EvalError> {
+    pub fn new(
+        models: &Models,
+        attention_lag_frames: usize,
+        contact_s: f64,
+    ) -> Result<Self, EvalError> {
         let assembler = models.window_assembler()?;
         let s = models.estimator_sizes;
         let map_len = models.seg_side * models.seg_side;
@@ -346,10 +352,13 @@ impl Replay {
             no_attention: vec![0.0; map_len],
             mask: vec![0; models.seg_side * models.seg_side],
             history_side: s.side,
+            contact_s,
         })
     }
 
-    /// See the type's doc. The window starts empty (zeros) for every recording.
+    /// See the type's doc. The window and the drift correction start empty for every
+    /// recording; the frames of its first `contact_s` seconds are replayed first, for the
+    /// contact phase, and `on_frame` sees only the frames after them ([`replay_frames`]).
     pub fn run(
         &mut self,
         sweep: &SimSweep,
@@ -361,7 +370,8 @@ impl Replay {
     ) -> Result<(), EvalError> {
         self.assembler.clone_from(&self.empty);
         self.drift.clone_from(&self.empty_drift);
-        for t in 0..sweep.len() {
+        let contact_frames = sweep.frames_within(self.contact_s);
+        for (seq, t, scored) in replay_frames(contact_frames, sweep.len()) {
             gaze_heatmap(
                 sweep,
                 r,
@@ -370,17 +380,16 @@ impl Replay {
                 &mut self.gaze_scratch,
                 &mut self.gaze,
             )?;
-            self.drift.observe_gaze(t as u64, &self.gaze)?;
-            self.assembler.add_heatmap(t as u64, &self.gaze)?;
+            self.drift.observe_gaze(seq, &self.gaze)?;
+            self.assembler.add_heatmap(seq, &self.gaze)?;
             self.assembler.write_window(&mut self.window)?;
             let gaze_frames = self.window.len() / 2;
             self.drift
-                .correct_frames(t as u64, &mut self.window[..gaze_frames])?;
-            let ring = self.attention.len();
-            estimator.estimate(&self.window, &mut self.attention[t % ring])?;
-            let lag = ring - 1;
-            let attention = match t.checked_sub(lag) {
-                Some(source) => &self.attention[source % ring],
+                .correct_frames(seq, &mut self.window[..gaze_frames])?;
+            let ring = self.attention.len() as u64;
+            estimator.estimate(&self.window, &mut self.attention[(seq % ring) as usize])?;
+            let attention = match seq.checked_sub(ring - 1) {
+                Some(source) => &self.attention[(source % ring) as usize],
                 None => &self.no_attention,
             };
             let frame = sweep
@@ -389,15 +398,28 @@ impl Replay {
                 .to_slice()
                 .expect("standard layout");
             segmenter.segment(frame, spacing_mm, Some(attention), &mut self.mask)?;
-            self.assembler.add_mask(t as u64, &self.mask)?;
-            on_frame(t, attention, &self.mask);
-            if vessel_map_due(t as u64, self.vessel_map_every_frames) {
+            self.assembler.add_mask(seq, &self.mask)?;
+            if scored {
+                on_frame(t, attention, &self.mask);
+            }
+            if vessel_map_due(seq, self.vessel_map_every_frames) {
                 segmenter.segment(frame, spacing_mm, None, &mut self.vessel_map)?;
-                self.drift.observe_vessels(t as u64, &self.vessel_map)?;
+                self.drift.observe_vessels(seq, &self.vessel_map)?;
             }
         }
         Ok(())
     }
+}
+
+/// The frames a replay of a recording of `n` frames shows, in order, as `(seq, t, scored)`:
+/// its first `contact` frames (at most `n`) for the contact phase, unscored, then all of them
+/// from the start, scored. `seq` counts the frames shown, as the grabber's sequence numbers do.
+pub fn replay_frames(contact: usize, n: usize) -> impl Iterator<Item = (u64, usize, bool)> {
+    (0..contact.min(n))
+        .map(|t| (t, false))
+        .chain((0..n).map(|t| (t, true)))
+        .enumerate()
+        .map(|(seq, (t, scored))| (seq as u64, t, scored))
 }
 
 /// The order recordings are taken in when only some are evaluated: switching ones first (odd
@@ -418,6 +440,24 @@ pub fn recording_order(recordings: usize) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_replay_shows_the_contact_frames_unscored_then_the_whole_recording_scored() {
+        let shown: Vec<_> = replay_frames(2, 4).collect();
+        assert_eq!(
+            shown,
+            [
+                (0, 0, false),
+                (1, 1, false),
+                (2, 0, true),
+                (3, 1, true),
+                (4, 2, true),
+                (5, 3, true)
+            ]
+        );
+        assert_eq!(replay_frames(0, 3).filter(|f| !f.2).count(), 0);
+        assert_eq!(replay_frames(9, 3).filter(|f| !f.2).count(), 3);
+    }
 
     #[test]
     fn recording_order_interleaves_start_vessels_and_puts_switches_first() {

@@ -152,6 +152,8 @@ pub struct SimInfo {
     pub recordings: Vec<String>,
     /// The history's gaze drift correction as replayed (`[history.drift_correction]`).
     pub drift_correction: String,
+    /// Seconds of contact phase replayed, unscored, before each recording (`--contact-s`).
+    pub contact_s: f64,
     /// Why the gaze rows are empty, when they are.
     pub gaze_missing: Option<String>,
 }
@@ -216,7 +218,7 @@ fn sim_md(run: &RunInfo) -> String {
         let _ = writeln!(
             md,
             "- simulated: `{}`, held-out volunteers {:?} ({}); sweeps {}; every {} frame(s) \
-             scored; operator: {}; gaze drift correction: {}; recordings {}{}",
+             scored; operator: {}; gaze drift correction: {}; {}; recordings {}{}",
             sim.dataset,
             sim.holdout_volunteers,
             sim.holdout_rule,
@@ -224,6 +226,15 @@ fn sim_md(run: &RunInfo) -> String {
             sim.frame_stride,
             sim.operator_profile,
             sim.drift_correction,
+            if sim.contact_s > 0.0 {
+                format!(
+                    "each recording scored after a contact phase of {} s (its first frames \
+                     and gaze replayed unscored)",
+                    sim.contact_s
+                )
+            } else {
+                "each recording scored from a cold start (no contact phase)".into()
+            },
             if sim.recordings.is_empty() {
                 "none".into()
             } else {
