@@ -272,22 +272,41 @@ fn gaze_dataset(out: &str, args: &[&str], recordings: &str, seed: &str) {
     russ(&all);
 }
 
+/// A dataset of one volunteer with one sweep of 60 frames and `recordings` gaze recordings, in
+/// `dir/sim`; its path.
+fn short_gaze_dataset(dir: &Path, recordings: &str, seed: &str) -> String {
+    let data = dir.join("sim").to_str().unwrap().to_string();
+    gaze_dataset(
+        &data,
+        &["--volunteers", "1", "--frames-per-sweep", "60"],
+        recordings,
+        seed,
+    );
+    data
+}
+
+/// Runs `russ ARGS --manifest MANIFEST --out OUT`, which must fail; its stderr.
+fn refusal(args: &[&str], manifest: &str, out: &Path) -> String {
+    let run = Command::new(bin("russ"))
+        .args(args)
+        .args(["--manifest", manifest, "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(!run.status.success(), "{args:?} was not refused");
+    String::from_utf8_lossy(&run.stderr).into_owned()
+}
+
 /// `--operator-profile training` simulates the gaze anew from the stored masks and frame times
 /// with the dataset's own operator: it must reproduce the stored recordings exactly, so the
 /// follow statistics are the same; another profile's operator glances otherwise.
 #[test]
 fn eval_estimator_with_the_training_profile_replays_the_stored_recordings() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("sim");
-    let data_s = data.to_str().unwrap();
+    let data = short_gaze_dataset(dir.path(), "2", "3");
+    let data_s = data.as_str();
     let manifest = manifest();
     let manifest_s = manifest.to_str().unwrap();
-    gaze_dataset(
-        data_s,
-        &["--volunteers", "1", "--frames-per-sweep", "60"],
-        "2",
-        "3",
-    );
     let sources = |profile: Option<&str>| {
         let out = dir.path().join(profile.unwrap_or("stored"));
         let extra = profile.map(|p| ["--operator-profile", p]);
@@ -310,21 +329,18 @@ fn eval_estimator_with_the_training_profile_replays_the_stored_recordings() {
     let glances = |s: &Value| s[0]["glances"].as_u64().unwrap();
     assert_ne!(glances(&long), glances(&stored), "{long}\n{stored}");
 
-    let bad = Command::new(bin("russ"))
-        .args([
+    let err = refusal(
+        &[
             "eval",
             "estimator",
             "--data",
             data_s,
             "--operator-profile",
             "sleepy",
-        ])
-        .args(["--manifest", manifest_s, "--out"])
-        .arg(dir.path().join("bad"))
-        .output()
-        .unwrap();
-    assert!(!bad.status.success());
-    let err = String::from_utf8_lossy(&bad.stderr);
+        ],
+        manifest_s,
+        &dir.path().join("bad"),
+    );
     assert!(err.contains("no operator profile `sleepy`"), "{err}");
 }
 
@@ -333,16 +349,10 @@ fn eval_estimator_with_the_training_profile_replays_the_stored_recordings() {
 #[test]
 fn eval_estimator_scores_the_same_frames_after_a_contact_phase_and_says_it_had_one() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("sim");
-    let data_s = data.to_str().unwrap();
+    let data = short_gaze_dataset(dir.path(), "1", "5");
+    let data_s = data.as_str();
     let manifest = manifest();
     let manifest_s = manifest.to_str().unwrap();
-    gaze_dataset(
-        data_s,
-        &["--volunteers", "1", "--frames-per-sweep", "60"],
-        "1",
-        "5",
-    );
     let run = |name: &str, extra: &[&str]| {
         eval_estimator(data_s, manifest_s, &dir.path().join(name), extra)
     };
@@ -365,14 +375,11 @@ fn eval_estimator_scores_the_same_frames_after_a_contact_phase_and_says_it_had_o
     let md = std::fs::read_to_string(dir.path().join("warm/estimator.md")).unwrap();
     assert!(md.contains("after a contact phase of 1 s"), "{md}");
 
-    let bad = Command::new(bin("russ"))
-        .args(["eval", "estimator", "--data", data_s, "--contact-s=-1"])
-        .args(["--manifest", manifest_s, "--out"])
-        .arg(dir.path().join("bad"))
-        .output()
-        .unwrap();
-    assert!(!bad.status.success());
-    let err = String::from_utf8_lossy(&bad.stderr);
+    let err = refusal(
+        &["eval", "estimator", "--data", data_s, "--contact-s=-1"],
+        manifest_s,
+        &dir.path().join("bad"),
+    );
     assert!(
         err.contains("--contact-s -1: expected seconds in [0, 60]"),
         "{err}"
