@@ -296,12 +296,12 @@ pub fn gaze_heatmap(
 
 /// Replays recording `r` of `sweep` through time as the live system does: for each frame `t`
 /// the gaze heatmap of `t` and the newest earlier mask go into the history window (its gaze
-/// moved by the drift correction's offset), the
-/// estimator turns the window into attention, the segmenter segments frame `t` with it and its
-/// mask is fed back. `on_frame(t, attention, mask)` sees every scored frame (all but those of
-/// the contact phase), with the attention the segmenter used. Every `models.vessel_map_every_frames` the segmenter also segments the
-/// frame with no attention, as the vessel-map service does, and the drift correction votes with
-/// that map (in force `map_lag_frames` later, as in the history).
+/// moved by the drift correction's offset), the estimator turns the window into attention, the
+/// segmenter segments frame `t` with it and its mask is fed back. `on_frame(t, attention, mask)`
+/// sees every scored frame (all but those of the contact phase), with the attention the
+/// segmenter used. Every `models.vessel_map_every_frames` the segmenter also segments the frame
+/// with no attention, as the vessel-map service does, and the drift correction votes with that
+/// map (in force `map_lag_frames` later, as in the history).
 ///
 /// With an attention lag of `k` frames the segmenter segments a frame with the attention of
 /// the frame shown `k` before it (all zeros before that), as the live segmenter does with
