@@ -91,7 +91,7 @@ fn broken_configs_name_their_problems() {
         (
             "out_of_range.toml",
             &[
-                "7 invalid values",
+                "8 invalid values",
                 "`system.budget_ms` = -1: allowed is a value in [1, 1000]",
                 "`system.domain` = \"bad domain!\"",
                 "`supervisor.heartbeat_timeout_ms` = 5",
@@ -99,6 +99,7 @@ fn broken_configs_name_their_problems() {
                 "`sizes.segmenter_size` = 100: allowed is a multiple of 16",
                 "`services.grabber.restart_window_s` = 0",
                 "`services.grabber.heartbeat_timeout_ms` = 50: allowed is a value in [100, 600000]",
+                "`services.grabber.startup_grace_ms` = 50: allowed is a value in [100, 600000]",
             ],
         ),
         (

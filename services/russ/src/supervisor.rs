@@ -5,7 +5,8 @@
 //! period). Children also get SIGTERM from the kernel if the supervisor dies
 //! (`PR_SET_PDEATHSIG`), so no service outlives it. A child is restarted according to its
 //! policy with exponential backoff, killed and restarted when its heartbeats stop (for
-//! `supervisor.heartbeat_timeout_ms`, or the service's own `heartbeat_timeout_ms`), and given up
+//! `supervisor.heartbeat_timeout_ms`, or the service's own `heartbeat_timeout_ms`; the first
+//! within `startup_grace_ms`, likewise), and given up
 //! on after `max_restarts` restarts inside `restart_window_s`.
 
 use crate::status::{ServiceStatus, SystemStatus, write_status};
@@ -376,10 +377,11 @@ impl Supervisor {
 
     fn reap_and_watch(&mut self) {
         let default_timeout = self.config.supervisor.heartbeat_timeout_ms;
-        let grace = Duration::from_millis(self.config.supervisor.startup_grace_ms);
+        let default_grace = self.config.supervisor.startup_grace_ms;
         for s in &mut self.services {
             let timeout =
                 Duration::from_millis(s.spec.heartbeat_timeout_ms.unwrap_or(default_timeout));
+            let grace = Duration::from_millis(s.spec.startup_grace_ms.unwrap_or(default_grace));
             let Some(child) = s.child.as_mut() else {
                 continue;
             };

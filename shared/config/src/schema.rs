@@ -133,6 +133,9 @@ pub struct ServiceSpec {
     /// what the others leave (a high nice value): under load it is starved for seconds, which
     /// is not hung, and killing it for that would only throw away its work.
     pub heartbeat_timeout_ms: Option<u64>,
+    /// This service's own `supervisor.startup_grace_ms`, ms: starved the same way, such a
+    /// service also starts late (its model load runs on what the others leave).
+    pub startup_grace_ms: Option<u64>,
     /// Program and arguments; empty means the binary `russ-<name>` beside `russ`.
     pub command: Vec<String>,
     /// For a service with a `command`: the channels it publishes (iceoryx2 names such as
@@ -152,6 +155,7 @@ impl Default for ServiceSpec {
             cpu: None,
             nice: None,
             heartbeat_timeout_ms: None,
+            startup_grace_ms: None,
             command: Vec::new(),
             publishes: Vec::new(),
             subscribes: Vec::new(),
@@ -202,6 +206,9 @@ impl Validate for ServiceSpec {
         }
         if let Some(timeout) = self.heartbeat_timeout_ms {
             p.range(key(at, "heartbeat_timeout_ms"), timeout, 100, 600_000);
+        }
+        if let Some(grace) = self.startup_grace_ms {
+            p.range(key(at, "startup_grace_ms"), grace, 100, 600_000);
         }
     }
 }
