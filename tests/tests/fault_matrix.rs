@@ -99,10 +99,17 @@ impl Commands {
 
     fn poll(&mut self) {
         while let Some(state) = self.states.receive().expect("robot states") {
-            if let Some(last) = &self.last
-                && state.fri_sequence == last.fri_sequence.wrapping_add(1)
-                && state.session_state == last.session_state
-            {
+            let consecutive = self.last.as_ref().is_some_and(|last| {
+                state.fri_sequence == last.fri_sequence.wrapping_add(1)
+                    && state.session_state == last.session_state
+            });
+            // States this test did not read (its queue overflows while it waits on the
+            // supervisor) may have had fresh vision: a stretch of stale vision is only followed
+            // across states it saw one after another.
+            if !consecutive {
+                self.stale_from = None;
+            }
+            if let Some(last) = self.last.as_ref().filter(|_| consecutive) {
                 for ((now, before), limit) in state
                     .commanded_q_rad
                     .iter()
@@ -131,7 +138,8 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
         .arg(&config)
         .env_remove("RUSS_DOMAIN");
     let mut up = Peer::spawn(cmd);
-    let wait_all = |timeout: Duration| -> BTreeMap<String, u32> {
+    // `during` runs between two looks at the status (the robot states are read while waiting).
+    let wait_all = |timeout: Duration, during: &mut dyn FnMut()| -> BTreeMap<String, u32> {
         let deadline = Instant::now() + timeout;
         loop {
             let st = status(&status_path);
@@ -145,10 +153,11 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
                 Instant::now() < deadline,
                 "not every service running after {timeout:?}: {st:?}"
             );
-            std::thread::sleep(Duration::from_millis(20));
+            during();
+            std::thread::sleep(Duration::from_millis(10));
         }
     };
-    let mut pids = wait_all(Duration::from_secs(60));
+    let mut pids = wait_all(Duration::from_secs(60), &mut || {});
     let ipc = Ipc::open("fault-matrix-test", &Domain::new(&domain).unwrap()).unwrap();
     let mut commands = Commands {
         states: ipc.value_subscriber::<channels::RobotStates>().unwrap(),
@@ -197,7 +206,7 @@ fn every_service_killed_or_stopped_in_turn_is_brought_back_without_touching_the_
             let recovery = hit.elapsed();
             assert!(!pid_alive(old) || signal == libc::SIGSTOP, "{victim} {old}");
             // Everyone else is untouched.
-            let now = wait_all(Duration::from_secs(30));
+            let now = wait_all(Duration::from_secs(30), &mut || commands.poll());
             for (name, pid) in &now {
                 if name != victim && pid != &pids[name] {
                     panic!(
