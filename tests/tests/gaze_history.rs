@@ -347,14 +347,14 @@ fn the_history_moves_an_offset_trackers_gaze_onto_the_vessel_its_vessel_maps_sho
         is_drift(l) && field(l, "seq") >= 150
     });
     let m = miss(&corrected);
-    assert!(m[0].abs() < 0.5 && m[1].abs() < 0.5, "{corrected}");
+    assert!(m[0].abs() < 0.3 && m[1].abs() < 0.3, "{corrected}");
     history.signal(libc::SIGTERM);
     let counters = history.expect_line(WAIT, "final counters", |l| {
         l.starts_with("history counters:")
     });
     let found = point(&counters, "drift_offset_px");
     assert!(
-        (found[0] - offset[0]).abs() < 0.5 && (found[1] - offset[1]).abs() < 0.5,
+        (found[0] - offset[0]).abs() < 0.3 && (found[1] - offset[1]).abs() < 0.3,
         "{counters}"
     );
     drop(feed);
@@ -375,7 +375,7 @@ fn when_the_vessel_maps_stop_the_history_waits_for_one_and_then_keeps_the_correc
     });
     let (g, v) = (point(&last, "gaze"), point(&last, "vessel"));
     assert!(
-        (g[0] - v[0]).abs() < 0.5 && (g[1] - v[1]).abs() < 0.5,
+        (g[0] - v[0]).abs() < 0.3 && (g[1] - v[1]).abs() < 0.3,
         "{last}"
     );
     history.signal(libc::SIGTERM);

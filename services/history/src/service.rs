@@ -11,16 +11,20 @@
 use russ_core::latency::LatencyRecorder;
 use russ_core::messages::GazePresence;
 use russ_core::{Stage, Trace, monotonic_ns};
+use russ_gaze::GazeSection;
 use russ_ipc::{ChannelOpenError, Shape, SlicePublisher, SliceSubscriber, channels};
 use russ_perception::HistorySection;
 use russ_perception::drift::{DriftError, GazeDriftCorrector};
 use russ_perception::history::{AssembleError, Stats, WindowAssembler, WindowInfo, WindowSizes};
 use russ_service::{Context, Reporter, STEP_WAIT, Service, Step};
+use russ_vision::heatmap::scaled_kernel_px;
 
 russ_service::sections! {
     /// The sections the history reads.
     pub struct HistoryConfig {
         history: HistorySection,
+        /// For the kernel the gaze service renders the heatmaps with.
+        gaze: GazeSection,
     }
 }
 
@@ -90,6 +94,7 @@ impl Service for HistoryService {
         let drift = GazeDriftCorrector::new(
             &config.history.drift_correction,
             side as usize,
+            scaled_kernel_px(config.gaze.reference_kernel_px, side as usize),
             mask_side as usize,
         )?;
         let windows = ctx

@@ -28,8 +28,15 @@
 //! A frame counts as a fixation when its heatmap has mass and its centroid moved at most
 //! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
 //! several pixels a frame, a fixation by the tracker noise).
+//!
+//! The gaze renderer's even kernel puts every heatmap half a pixel past its gaze point
+//! ([`russ_vision::heatmap::centroid_shift_px`]), the pseudo heatmaps the estimator was
+//! trained toward as well. The fixation's gaze point is its centroid less that shift, so the
+//! offset found is the tracker's alone, and the corrected heatmaps keep the renderer's shift
+//! that every training heatmap had.
 
 use crate::config::DriftCorrectionParams;
+use russ_vision::heatmap::centroid_shift_px;
 use std::collections::VecDeque;
 
 /// Why the drift correction could not start or refused a heatmap or map.
@@ -84,7 +91,8 @@ struct PredictedRun {
 #[derive(Debug, Clone, Copy)]
 struct Fixation {
     seq: u64,
-    centroid: [f32; 2],
+    /// The gaze point: the heatmap's centroid less the renderer's shift.
+    gaze: [f32; 2],
 }
 
 /// See the module doc. Allocates only in `new`.
@@ -95,6 +103,8 @@ pub struct GazeDriftCorrector {
     map_side: usize,
     /// Vessel-map px per heatmap px.
     scale: f32,
+    /// How far past its gaze point a heatmap's centroid lies, heatmap px on both axes.
+    centroid_shift: f32,
     /// Vote radius, px of the vessel map.
     radius: i32,
     /// Votes for the offsets `-radius..=radius` on both axes, row major (`dy` rows).
@@ -136,11 +146,13 @@ pub struct DriftCounters {
 }
 
 impl GazeDriftCorrector {
-    /// A corrector for gaze heatmaps of `heatmap_side` px and vessel maps of `map_side` px
-    /// (both square, covering the same image).
+    /// A corrector for gaze heatmaps of `heatmap_side` px rendered with a kernel of
+    /// `heatmap_kernel_px` and vessel maps of `map_side` px (both square, covering the same
+    /// image).
     pub fn new(
         params: &DriftCorrectionParams,
         heatmap_side: usize,
+        heatmap_kernel_px: usize,
         map_side: usize,
     ) -> Result<Self, DriftError> {
         for (what, side) in [("gaze heatmap", heatmap_side), ("vessel map", map_side)] {
@@ -166,6 +178,7 @@ impl GazeDriftCorrector {
             heatmap_side,
             map_side,
             scale,
+            centroid_shift: centroid_shift_px(heatmap_kernel_px),
             radius,
             votes: vec![0.0; n * n],
             prior,
@@ -287,7 +300,7 @@ impl GazeDriftCorrector {
         let Some(fixation) = self.fixations.iter().flatten().find(|f| f.seq == seq) else {
             return previous;
         };
-        let g = fixation.centroid;
+        let g = fixation.gaze;
         let confirmed = self.confirms(g, map);
         let fade = match self.last_vote_seq {
             Some(last) if seq > last => {
@@ -402,10 +415,8 @@ impl GazeDriftCorrector {
         });
         self.previous = Some((seq, centroid));
         if steady {
-            self.fixations[self.next_slot] = Some(Fixation {
-                seq,
-                centroid: [centroid[0] * self.scale, centroid[1] * self.scale],
-            });
+            let point = centroid.map(|c| (c - self.centroid_shift) * self.scale);
+            self.fixations[self.next_slot] = Some(Fixation { seq, gaze: point });
             self.next_slot = (self.next_slot + 1) % FIXATION_SLOTS;
             self.counters.fixations += 1;
         }
@@ -549,6 +560,8 @@ mod tests {
 
     const HEATMAP: usize = 32;
     const MAP: usize = 64;
+    /// An odd kernel: the test heatmaps are Gaussians centred on the gaze, shifted by nothing.
+    const KERNEL: usize = 5;
 
     /// A gaze heatmap: a Gaussian of sigma 1.5 px at `at` (heatmap px).
     fn gaze(at: [f32; 2]) -> Vec<f32> {
@@ -590,7 +603,7 @@ mod tests {
         frames: u64,
         with_maps: bool,
     ) -> (GazeDriftCorrector, [f32; 2], [f32; 2]) {
-        let mut c = GazeDriftCorrector::new(params, HEATMAP, MAP).unwrap();
+        let mut c = GazeDriftCorrector::new(params, HEATMAP, KERNEL, MAP).unwrap();
         let mut out = vec![0.0; HEATMAP * HEATMAP];
         let (mut seen, mut looked) = ([0.0; 2], [0.0; 2]);
         for seq in 0..frames {
@@ -639,6 +652,41 @@ mod tests {
     }
 
     #[test]
+    fn the_offset_found_with_the_gaze_renderers_heatmaps_is_the_trackers_whatever_the_kernel() {
+        use russ_vision::heatmap::{GazeHeatmapper, HeatmapParams};
+        let offset = [2.0, -1.0];
+        // Two vessels farther apart than the largest offset, fixated in turn at their centres.
+        let centres = [[21.0, 17.0], [45.0, 49.0]];
+        let map = vessels(&centres, 3.0);
+        // 30 at 32 px is a kernel of 4 (even: its heatmaps lie half a pixel past the gaze), 40
+        // one of 5 (odd: centred).
+        for reference_kernel_px in [30, 40] {
+            let mut renderer = GazeHeatmapper::new(&HeatmapParams {
+                height_px: HEATMAP,
+                width_px: HEATMAP,
+                reference_kernel_px,
+            })
+            .unwrap();
+            let kernel = renderer.kernel_px()[1];
+            let params = DriftCorrectionParams::default();
+            let mut c = GazeDriftCorrector::new(&params, HEATMAP, kernel, MAP).unwrap();
+            let mut heatmap = vec![0.0; HEATMAP * HEATMAP];
+            for seq in 0..300 {
+                let target = centres[(seq / 10 % 2) as usize];
+                let at = [target[0] / 2.0 + offset[0], target[1] / 2.0 + offset[1]];
+                renderer.render(&[at], &mut heatmap).unwrap();
+                c.observe_gaze(seq, &heatmap).unwrap();
+                c.observe_vessels(seq, &map).unwrap();
+            }
+            let found = c.offset_px();
+            assert!(
+                distance(found, offset) < 0.2,
+                "kernel {kernel}: found {found:?} for the tracker's {offset:?}"
+            );
+        }
+    }
+
+    #[test]
     fn without_vessel_maps_or_enough_fixations_the_gaze_is_not_moved() {
         let params = DriftCorrectionParams::default();
         let (c, seen, looked) = scan(&params, [3.0, 2.0], 300, false);
@@ -679,7 +727,7 @@ mod tests {
         let params = DriftCorrectionParams::default();
         // Two vessels 13 px apart (heatmap px 10, 9 and 10, 22), the tracker 3 px right.
         let map = vessels(&[[20.0, 18.0], [20.0, 44.0]], 3.0);
-        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, KERNEL, MAP).unwrap();
         let mut offsets = fixate(&mut c, 0..10, [13.0, 9.0], &map);
         offsets.extend(fixate(&mut c, 10..30, [13.0, 22.0], &map));
         assert!(c.counters().votes < u64::from(params.min_fixations));
@@ -703,6 +751,7 @@ mod tests {
                 ..params
             },
             HEATMAP,
+            KERNEL,
             MAP,
         )
         .unwrap();
@@ -722,7 +771,7 @@ mod tests {
         // on no vessel, and the later ones there confirm the corrected peak (3, 0) only when
         // the gaze is back at A, a new place.
         let c_only = vessels(&[[20.0, 44.0]], 3.0);
-        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, KERNEL, MAP).unwrap();
         let mut offsets = fixate(&mut c, 0..10, [13.0, 9.0], &ab);
         offsets.extend(fixate(&mut c, 10..20, [13.0, 22.0], &c_only));
         offsets.extend(fixate(&mut c, 20..30, [13.0, 9.0], &ab));
@@ -752,7 +801,7 @@ mod tests {
     #[test]
     fn saccade_frames_do_not_vote() {
         let params = DriftCorrectionParams::default();
-        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, KERNEL, MAP).unwrap();
         let map = vessels(&[[20.0, 18.0]], 3.0);
         for seq in 0..100u64 {
             // Every frame 4 px from the last: a saccade, never a fixation.
@@ -768,7 +817,8 @@ mod tests {
     #[test]
     fn an_empty_heatmap_is_no_fixation() {
         let mut c =
-            GazeDriftCorrector::new(&DriftCorrectionParams::default(), HEATMAP, MAP).unwrap();
+            GazeDriftCorrector::new(&DriftCorrectionParams::default(), HEATMAP, KERNEL, MAP)
+                .unwrap();
         for seq in 0..5 {
             c.observe_gaze(seq, &vec![0.0; HEATMAP * HEATMAP]).unwrap();
         }
@@ -811,8 +861,8 @@ mod tests {
         };
         let lag = lagged.map_lag_frames;
         let (mut early, mut reference) = (
-            GazeDriftCorrector::new(&lagged, HEATMAP, MAP).unwrap(),
-            GazeDriftCorrector::new(&unlagged, HEATMAP, MAP).unwrap(),
+            GazeDriftCorrector::new(&lagged, HEATMAP, KERNEL, MAP).unwrap(),
+            GazeDriftCorrector::new(&unlagged, HEATMAP, KERNEL, MAP).unwrap(),
         );
         let centres = [[20.0, 18.0], [42.0, 40.0]];
         let map = vessels(&centres, 3.0);
@@ -848,7 +898,7 @@ mod tests {
     fn a_window_lacks_the_newest_map_due_map_lag_frames_before_it_until_that_map_came() {
         let params = DriftCorrectionParams::default();
         let lag = params.map_lag_frames;
-        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, KERNEL, MAP).unwrap();
         let map = vessels(&[[20.0, 18.0]], 3.0);
         // Maps every 3rd frame: window 20 + lag needs the map of frame 18.
         assert!(!c.lacks_map_for(lag - 1, 3), "no frame that old yet");
@@ -863,7 +913,7 @@ mod tests {
             enabled: false,
             ..params
         };
-        let c = GazeDriftCorrector::new(&off, HEATMAP, MAP).unwrap();
+        let c = GazeDriftCorrector::new(&off, HEATMAP, KERNEL, MAP).unwrap();
         assert!(
             !c.lacks_map_for(100, 3),
             "the correction off waits for nothing"
@@ -876,12 +926,12 @@ mod tests {
     fn wrong_sizes_are_refused_by_name() {
         let params = DriftCorrectionParams::default();
         assert_eq!(
-            GazeDriftCorrector::new(&params, 0, MAP).unwrap_err(),
+            GazeDriftCorrector::new(&params, 0, KERNEL, MAP).unwrap_err(),
             DriftError::EmptySide {
                 what: "gaze heatmap"
             }
         );
-        let mut c = GazeDriftCorrector::new(&params, HEATMAP, MAP).unwrap();
+        let mut c = GazeDriftCorrector::new(&params, HEATMAP, KERNEL, MAP).unwrap();
         let err = c.observe_gaze(4, &[0.0; 10]).unwrap_err();
         assert_eq!(
             err,

@@ -29,6 +29,20 @@ pub fn scaled_kernel_px(reference_kernel_px: usize, side_px: usize) -> usize {
     (scaled.round() as usize).max(1)
 }
 
+/// How far past a gaze point its heatmap's centroid lies along a side whose kernel is
+/// `kernel_px`, px: with the anchor of the module doc an even kernel reaches one pixel further
+/// after its anchor than before it, so the heatmap of a point lies half a pixel past the
+/// point (a point anywhere in pixel `p` is at `p + 0.5` on average, its heatmap's centroid at
+/// `p + 1`); an odd kernel is centred on the point. Every heatmap of this renderer, the pseudo
+/// heatmaps included, lies this far past what it marks.
+pub fn centroid_shift_px(kernel_px: usize) -> f32 {
+    if kernel_px.is_multiple_of(2) {
+        0.5
+    } else {
+        0.0
+    }
+}
+
 /// Size of the raw gaze heatmap and its kernel (config section of the gaze service).
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -237,6 +251,44 @@ mod tests {
         assert_eq!(scaled_kernel_px(30, 128), 15);
         assert_eq!(scaled_kernel_px(30, 64), 8);
         assert_eq!(scaled_kernel_px(30, 4), 1);
+    }
+
+    #[test]
+    fn a_points_heatmap_lies_the_centroid_shift_past_the_point_with_even_and_odd_kernels() {
+        // 30 at 64 px is 8 (even), 28 at 64 px is 7 (odd).
+        for (reference, kernel, shift) in [(30, 8, 0.5), (28, 7, 0.0)] {
+            let mut hm = GazeHeatmapper::new(&HeatmapParams {
+                reference_kernel_px: reference,
+                ..HeatmapParams::default()
+            })
+            .unwrap();
+            assert_eq!(hm.kernel_px(), [kernel, kernel]);
+            assert_eq!(centroid_shift_px(kernel), shift);
+            // Points spread evenly over pixel (20, 30): on average at its centre.
+            let points: Vec<[f32; 2]> = (0..16)
+                .map(|i| {
+                    [
+                        20.0 + (i % 4) as f32 * 0.25 + 0.125,
+                        30.0 + (i / 4) as f32 * 0.25 + 0.125,
+                    ]
+                })
+                .collect();
+            let mut out = vec![0.0; 64 * 64];
+            hm.render(&points, &mut out).unwrap();
+            let (mut m, mut sx, mut sy) = (0.0, 0.0, 0.0);
+            for (i, &v) in out.iter().enumerate() {
+                m += v;
+                sx += v * ((i % 64) as f32 + 0.5);
+                sy += v * ((i / 64) as f32 + 0.5);
+            }
+            let centroid = [sx / m, sy / m];
+            for (c, p) in centroid.into_iter().zip([20.5, 30.5]) {
+                assert!(
+                    (c - p - shift).abs() < 1e-4,
+                    "kernel {kernel}: {centroid:?}"
+                );
+            }
+        }
     }
 
     #[test]

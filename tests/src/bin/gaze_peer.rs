@@ -17,13 +17,15 @@
 //! - `gaze_peer drift DOMAIN SIDE FRAMES DX DY [MAPS_UNTIL]`: acts as gaze service and vessel-map service for an
 //!   operator who fixates one slowly moving vessel through a tracker that is off by `[DX, DY]`
 //!   px: for seq 1, 2, ... publishes the heatmap of `seq` (a Gaussian at the vessel's centre
-//!   plus the offset), then the vessel map of `seq` (a disc at the centre; one every frame,
-//!   up to seq `MAPS_UNTIL` when given), waits for the
-//!   window of `seq` and prints `drift seq=S gaze=X,Y vessel=X,Y`: the centroid of the window's
-//!   newest gaze frame and the vessel's centre, px.
+//!   plus the offset, as far past that gaze as the gaze service's renderer puts its heatmaps),
+//!   then the vessel map of `seq` (a disc at the centre; one every frame, up to seq
+//!   `MAPS_UNTIL` when given), waits for the window of `seq` and prints `drift seq=S gaze=X,Y
+//!   vessel=X,Y`: the centroid of the window's newest gaze frame and where a calibrated
+//!   tracker's heatmap of the vessel's centre lies, px.
 
 use russ_core::{Trace, monotonic_ns};
 use russ_ipc::{Domain, Ipc, Shape, SlicePublisher, channels};
+use russ_vision::heatmap::{GazeHeatmapper, HeatmapParams, PAPER_KERNEL_PX};
 use std::time::{Duration, Instant};
 
 /// Mask pixels that carry the bits of a sequence number.
@@ -212,17 +214,20 @@ fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2], maps_un
         .expect("windows");
     let s = side as usize;
     let frame_len = s * s;
+    let shift = renderer_shift_px(side);
     let centre = |seq: u64| [s as f32 * 0.4 + (seq % 200) as f32 * 0.005, s as f32 * 0.5];
     for seq in 1u64.. {
         let c = centre(seq);
+        // Where the gaze service's heatmap of a gaze on the vessel's centre lies.
+        let seen = [c[0] + shift[0], c[1] + shift[1]];
         heatmaps
             .publish(|h, heatmap| {
                 h.trace = Trace::new(seq, monotonic_ns());
                 h.width = side;
                 h.height = side;
                 for (i, v) in heatmap.iter_mut().enumerate() {
-                    let dx = (i % s) as f32 + 0.5 - c[0] - offset[0];
-                    let dy = (i / s) as f32 + 0.5 - c[1] - offset[1];
+                    let dx = (i % s) as f32 + 0.5 - seen[0] - offset[0];
+                    let dy = (i / s) as f32 + 0.5 - seen[1] - offset[1];
                     *v = (-(dx * dx + dy * dy) / 2.0).exp();
                 }
             })
@@ -247,8 +252,8 @@ fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2], maps_un
                     "drift seq={seq} gaze={:.2},{:.2} vessel={:.2},{:.2}",
                     x / m,
                     y / m,
-                    c[0],
-                    c[1]
+                    seen[0],
+                    seen[1]
                 );
                 break 'wait;
             }
@@ -256,6 +261,29 @@ fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2], maps_un
         }
         std::thread::sleep(Duration::from_millis(3));
     }
+}
+
+/// How far past a gaze point the gaze service's heatmap of it lies, px: the centroid of the
+/// heatmap of a point at a pixel's centre, rendered as the gaze service renders (the paper's
+/// kernel at `side`), less that point.
+fn renderer_shift_px(side: u32) -> [f32; 2] {
+    let s = side as usize;
+    let mut renderer = GazeHeatmapper::new(&HeatmapParams {
+        height_px: s,
+        width_px: s,
+        reference_kernel_px: PAPER_KERNEL_PX,
+    })
+    .expect("renderer");
+    let mut heatmap = vec![0.0; s * s];
+    let at = [s as f32 / 2.0 + 0.5; 2];
+    renderer.render(&[at], &mut heatmap).expect("render");
+    let (mut m, mut x, mut y) = (0.0f32, 0.0f32, 0.0f32);
+    for (i, &v) in heatmap.iter().enumerate() {
+        m += v;
+        x += v * ((i % s) as f32 + 0.5);
+        y += v * ((i / s) as f32 + 0.5);
+    }
+    [x / m - at[0], y / m - at[1]]
 }
 
 /// Publishes the vessel map of frame `seq` (one every frame): a disc of radius 1.5 px at `c`.

@@ -14,7 +14,7 @@ use russ_perception::estimator::{
 use russ_perception::history::{WindowAssembler, WindowSizes};
 use russ_perception::segmenter::Segmenter;
 use russ_system::SystemConfig;
-use russ_vision::heatmap::REFERENCE_SIDE_PX;
+use russ_vision::heatmap::{REFERENCE_SIDE_PX, scaled_kernel_px};
 use russ_vision::pseudo::seeded_rng;
 use russ_vision::{HeatmapParams, PseudoHeatmapGenerator, PseudoHeatmapParams, resize_bilinear};
 
@@ -150,9 +150,11 @@ impl Models {
 
     /// The history service's window assembler for the estimator's sizes.
     pub fn drift_corrector(&self) -> Result<GazeDriftCorrector, EvalError> {
+        let side = self.estimator_sizes.side;
         Ok(GazeDriftCorrector::new(
             &self.config.history.drift_correction,
-            self.estimator_sizes.side,
+            side,
+            scaled_kernel_px(self.config.gaze.reference_kernel_px, side),
             self.seg_side,
         )?)
     }
