@@ -226,6 +226,42 @@ fn a_starved_service_with_a_heartbeat_timeout_of_its_own_outlasts_the_silence_th
 }
 
 #[test]
+fn a_slow_starting_service_with_a_start_up_grace_of_its_own_outlasts_the_grace_that_kills_another()
+{
+    // Both send their first heartbeat 4.5 s after they start, past the system's 3 s grace.
+    let sys = system(
+        "slow-start",
+        &[
+            ("patient", "slow-start", 4500, "startup_grace_ms = 9000"),
+            ("impatient", "slow-start", 4500, "max_restarts = 10"),
+        ],
+    );
+    let russ = up(&sys);
+    let first = wait_for(&sys, "patient", "started with a pid", |s| s["pid"].is_u64());
+    wait_for(
+        &sys,
+        "impatient",
+        "a restart for want of a first heartbeat",
+        |s| {
+            s["restarts"].as_u64().unwrap_or(0) >= 1
+                && s["last_exit"].as_str().is_some_and(|e| {
+                    e.contains("no first heartbeat within its start-up grace of 3000 ms")
+                })
+        },
+    );
+    let beating = wait_for(&sys, "patient", "its first heartbeat", |s| {
+        s["heartbeat_age_ms"].is_u64()
+    });
+    assert_eq!(
+        beating["pid"], first["pid"],
+        "the slow starter was restarted"
+    );
+    assert_eq!(beating["restarts"], 0, "{beating}");
+    assert_eq!(beating["state"], "running", "{beating}");
+    stop(russ, &sys);
+}
+
+#[test]
 fn a_service_whose_work_loop_stalls_behind_live_heartbeats_is_killed_and_restarted() {
     let sys = system("stall", &[("staller", "stall", 300, "max_restarts = 10")]);
     let russ = up(&sys);

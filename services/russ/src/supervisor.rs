@@ -406,7 +406,12 @@ impl Supervisor {
                         let beating = s
                             .last_any_beat
                             .is_some_and(|(at, _)| at.elapsed() <= timeout);
-                        let why = if beating {
+                        let why = if s.last_any_beat.is_none() {
+                            format!(
+                                "killed: no first heartbeat within its start-up grace of {} ms",
+                                grace.as_millis()
+                            )
+                        } else if beating {
                             format!(
                                 "killed: heartbeats, but its work loop made no progress for {} ms",
                                 silent_for.max(timeout).as_millis()

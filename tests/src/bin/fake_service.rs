@@ -7,6 +7,8 @@
 //! - `hang`: stops sending heartbeats and sleeps (still answering SIGTERM);
 //! - `starve`: sends no heartbeat from `AFTER_MS` to twice `AFTER_MS`, then beats again, as a
 //!   process at a high nice value does while the others take every core;
+//! - `slow-start`: sends its first heartbeat only after `AFTER_MS` (a long model load), then
+//!   keeps going as `healthy`;
 //! - `stall`: keeps sending heartbeats, but its work-loop count stops growing (a dead worker
 //!   thread behind a live main thread);
 //! - `ignore-term`: keeps beating but never stops on SIGTERM (only SIGKILL ends it).
@@ -24,6 +26,9 @@ fn main() {
         eprintln!("{name}: {e}");
         std::process::exit(2)
     });
+    if mode == "slow-start" {
+        std::thread::sleep(after);
+    }
     let t0 = Instant::now();
     let mut work = 0u64;
     loop {
