@@ -553,7 +553,11 @@ fn killing_the_display_leaves_every_other_service_and_the_scan_running() {
     unsafe { libc::kill(before["display"] as i32, libc::SIGKILL) };
     let killed = Instant::now();
     let mut last = state;
-    while killed.elapsed() < Duration::from_secs(5) {
+    // At least 5 s, and until the scan advanced: on a loaded machine the scan may hold a
+    // while on stale vision (as it must), which is not what this test is about.
+    while killed.elapsed() < Duration::from_secs(5)
+        || (last.scanned_m <= state.scanned_m && killed.elapsed() < Duration::from_secs(30))
+    {
         if let Some(s) = newest_state() {
             last = s;
         }
