@@ -242,18 +242,10 @@ fn feed_offset_gaze(ipc: &Ipc, side: u32, frames: u32, offset: [f32; 2], maps_un
                     continue;
                 }
                 let newest = &w.payload()[(frames as usize - 1) * frame_len..][..frame_len];
-                let (mut m, mut x, mut y) = (0.0f32, 0.0f32, 0.0f32);
-                for (i, &v) in newest.iter().enumerate() {
-                    m += v;
-                    x += v * ((i % s) as f32 + 0.5);
-                    y += v * ((i / s) as f32 + 0.5);
-                }
+                let gaze = centroid(newest, s);
                 println!(
                     "drift seq={seq} gaze={:.2},{:.2} vessel={:.2},{:.2}",
-                    x / m,
-                    y / m,
-                    seen[0],
-                    seen[1]
+                    gaze[0], gaze[1], seen[0], seen[1]
                 );
                 break 'wait;
             }
@@ -277,13 +269,19 @@ fn renderer_shift_px(side: u32) -> [f32; 2] {
     let mut heatmap = vec![0.0; s * s];
     let at = [s as f32 / 2.0 + 0.5; 2];
     renderer.render(&[at], &mut heatmap).expect("render");
+    let c = centroid(&heatmap, s);
+    [c[0] - at[0], c[1] - at[1]]
+}
+
+/// The mass-weighted centroid of a `side x side` heatmap, px (pixel centres at +0.5).
+fn centroid(heatmap: &[f32], side: usize) -> [f32; 2] {
     let (mut m, mut x, mut y) = (0.0f32, 0.0f32, 0.0f32);
     for (i, &v) in heatmap.iter().enumerate() {
         m += v;
-        x += v * ((i % s) as f32 + 0.5);
-        y += v * ((i / s) as f32 + 0.5);
+        x += v * ((i % side) as f32 + 0.5);
+        y += v * ((i / side) as f32 + 0.5);
     }
-    [x / m - at[0], y / m - at[1]]
+    [x / m, y / m]
 }
 
 /// Publishes the vessel map of frame `seq` (one every frame): a disc of radius 1.5 px at `c`.
