@@ -58,6 +58,12 @@ impl HeatmapBuilder {
         })
     }
 
+    /// How far off the frame, frame px `[x, y]`, a gaze point still reaches the heatmap.
+    pub fn reach_frame_px(&self) -> [f32; 2] {
+        let [rx, ry] = self.heatmapper.reach_px();
+        [rx / self.scale[0], ry / self.scale[1]]
+    }
+
     /// Values of one heatmap (`side * side`).
     pub fn heatmap_len(&self) -> usize {
         self.heatmapper.height() * self.heatmapper.width()
@@ -125,5 +131,20 @@ mod tests {
         let made = b.render_frame(3_000, &mut out).unwrap();
         assert_eq!((made.points, made.on_map), (1, 1));
         assert_eq!(out[0], 1.0);
+    }
+
+    #[test]
+    fn a_point_off_the_frame_within_the_kernels_reach_lands_on_the_heatmap() {
+        // Frames 256 x 256 px, heatmaps 64 x 64 (kernel 8 px: it reaches 4 heatmap px, 16
+        // frame px, before its point).
+        let mut b = HeatmapBuilder::new([256, 256], 64, 30, 1_000_000_000).unwrap();
+        assert_eq!(b.reach_frame_px(), [16.0, 16.0]);
+        let mut out = vec![f32::NAN; b.heatmap_len()];
+        // 6 frame px above the top edge: heatmap row -1.5, so its kernel covers rows 0 ..= 2.
+        b.add_point(point(1_500, [128.0, -6.0]));
+        let made = b.render_frame(2_000, &mut out).unwrap();
+        assert_eq!((made.points, made.on_map), (1, 1));
+        assert_eq!(out[2 * 64 + 32], 1.0);
+        assert_eq!(out[3 * 64 + 32], 0.0);
     }
 }

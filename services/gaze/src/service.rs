@@ -104,17 +104,18 @@ impl Service for GazeService {
         let max_interval_ns = (gaze.max_interval_ms * 1e6) as i64;
         // Gaze is mapped onto the frame's pixel grid (what `GazeSample` carries) and scaled to
         // the heatmap's when a frame's heatmap is rendered.
-        let ingest = GazeIngest::new(
-            &gaze.ingest,
-            sizes.frame_width as usize,
-            sizes.frame_height as usize,
-        )?;
         let builder = HeatmapBuilder::new(
             [sizes.frame_width, sizes.frame_height],
             side as usize,
             gaze.reference_kernel_px,
             max_interval_ns,
         )?;
+        let ingest = GazeIngest::new(
+            &gaze.ingest,
+            sizes.frame_width as usize,
+            sizes.frame_height as usize,
+        )?
+        .with_image_margin_px(builder.reach_frame_px());
         let frames = ctx.ipc.subscriber::<channels::Frames>(frame_shape)?;
         let heatmaps = ctx
             .ipc

@@ -42,7 +42,8 @@ pub struct GazeIngestCounters {
     pub samples_infinite: u64,
     /// Samples further off the screen than the margin.
     pub samples_out_of_range: u64,
-    /// Samples on the screen but off the image.
+    /// Samples on the screen but off the image, further than its margin
+    /// ([`GazeIngest::with_image_margin_px`]).
     pub samples_off_image: u64,
     /// Samples older than the age limit after alignment.
     pub samples_stale: u64,
@@ -176,6 +177,8 @@ pub struct GazeIngest {
     checker: SampleChecker,
     aligner: ClockAligner,
     mapping: ScreenMapping,
+    /// How far off the image a point is still kept, px `[x, y]` of the grid.
+    image_margin_px: [f32; 2],
     counters: GazeIngestCounters,
     last_sequence: Option<u32>,
     decoded: Vec<TrackerSample>,
@@ -202,6 +205,7 @@ impl GazeIngest {
             checker: SampleChecker::new(params.checks.screen_margin),
             aligner: ClockAligner::new(&params.clock),
             mapping: ScreenMapping::new(&params.screen, width_px, height_px),
+            image_margin_px: [0.0, 0.0],
             counters: GazeIngestCounters::default(),
             last_sequence: None,
             decoded: Vec::with_capacity(MAX_SAMPLES),
@@ -209,6 +213,15 @@ impl GazeIngest {
             jump_confirm_samples: params.clock.jump_confirm_samples,
             jump: None,
         })
+    }
+
+    /// Keeps the points up to `margin_px` (`[x, y]`, px of the grid) off the image, with their
+    /// coordinates off it, instead of counting them off the image: the heatmap's kernel
+    /// reaches into the image from that far ([`russ_vision::GazeHeatmapper::reach_px`]), and
+    /// the gaze on a vessel at the image's edge lands there as often as inside.
+    pub fn with_image_margin_px(mut self, margin_px: [f32; 2]) -> Self {
+        self.image_margin_px = margin_px;
+        self
     }
 
     /// Decodes one datagram that arrived at host `arrival_ns` and appends its usable points to
@@ -268,7 +281,10 @@ impl GazeIngest {
             self.counters.samples_stale += 1;
             return;
         }
-        match self.mapping.to_pixel(sample.screen_xy) {
+        match self
+            .mapping
+            .to_pixel_within(sample.screen_xy, self.image_margin_px)
+        {
             Some(pixel_xy) => {
                 self.counters.samples_accepted += 1;
                 out.push(GazePoint { host_ns, pixel_xy });

@@ -176,9 +176,17 @@ impl ScreenMapping {
     /// Pixel coordinates of a screen point, or `None` when it falls off the image
     /// (outside `[0, width) x [0, height)`).
     pub fn to_pixel(&self, screen_xy: [f32; 2]) -> Option<[f32; 2]> {
+        self.to_pixel_within(screen_xy, [0.0, 0.0])
+    }
+
+    /// Pixel coordinates of a screen point, or `None` when it falls further than `margin_px`
+    /// (`[x, y]`) off the image (outside `[-mx, width + mx) x [-my, height + my)`).
+    pub fn to_pixel_within(&self, screen_xy: [f32; 2], margin_px: [f32; 2]) -> Option<[f32; 2]> {
         let x = (f64::from(screen_xy[0]) - self.origin[0]) * self.scale[0];
         let y = (f64::from(screen_xy[1]) - self.origin[1]) * self.scale[1];
-        let inside = (0.0..self.size_px[0]).contains(&x) && (0.0..self.size_px[1]).contains(&y);
+        let [mx, my] = margin_px.map(f64::from);
+        let inside = (-mx..self.size_px[0] + mx).contains(&x)
+            && (-my..self.size_px[1] + my).contains(&y);
         inside.then_some([x as f32, y as f32])
     }
 

@@ -189,3 +189,31 @@ fn a_persistent_clock_jump_is_followed_after_a_few_samples() {
     let last = restarted + 299 * 7_500_000;
     assert_eq!(points.last().unwrap().host_ns, last + offset);
 }
+
+#[test]
+fn points_within_the_image_margin_are_kept_off_the_image_and_those_beyond_counted_off_it() {
+    let mut ingest = ingest().with_image_margin_px([15.0, 15.0]);
+    let m = ScreenMapping::new(&ScreenMappingParams::default(), 256, 256);
+    let t0 = 5_000 * MS;
+    let mut points = Vec::new();
+    // 12 px above the top edge and 14 px past the right one: kept; 16 px above: off the image.
+    for (k, pixel) in [[100.0, -12.0], [269.5, 40.0], [100.0, -16.0]]
+        .into_iter()
+        .enumerate()
+    {
+        let t = t0 + k as i64 * MS;
+        ingest.ingest_sample(TrackerSample::gaze(t, m.to_screen(pixel)), t, &mut points);
+    }
+    let c = ingest.counters();
+    assert_eq!((c.samples_accepted, c.samples_off_image), (2, 1), "{c:?}");
+    assert!((points[0].pixel_xy[1] + 12.0).abs() < 1e-3, "{points:?}");
+    assert!((points[1].pixel_xy[0] - 269.5).abs() < 1e-3, "{points:?}");
+    // Without a margin the first two are off the image as well.
+    let mut plain = self::ingest();
+    for k in 0..2 {
+        let t = t0 + k * MS;
+        let pixel = [[100.0, -12.0], [269.5, 40.0]][k as usize];
+        plain.ingest_sample(TrackerSample::gaze(t, m.to_screen(pixel)), t, &mut points);
+    }
+    assert_eq!(plain.counters().samples_off_image, 2);
+}

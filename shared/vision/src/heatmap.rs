@@ -85,12 +85,16 @@ pub struct GazeHeatmapper {
     width: usize,
     kernel_h: usize,
     kernel_w: usize,
-    /// 1 where at least one point fell in the pixel.
+    /// 1 where at least one point fell in the pixel, on the heatmap grown by the kernel's
+    /// reach on every side ([`Self::padded`]): a point just off the image still puts the part
+    /// of its kernel that overlaps the image on the map.
     grid: Vec<u8>,
     /// Horizontal box sums of `grid`.
     row_sums: Vec<u32>,
     /// Running vertical sums of `row_sums`, one per column.
     column_window: Vec<u32>,
+    /// Box sums over the padded grid; the heatmap is its crop.
+    padded_out: Vec<f32>,
 }
 
 impl GazeHeatmapper {
@@ -98,15 +102,39 @@ impl GazeHeatmapper {
     pub fn new(params: &HeatmapParams) -> Result<Self, VisionError> {
         check_params(params, "heatmap")?;
         let (h, w) = (params.height_px, params.width_px);
+        let (kh, kw) = (
+            scaled_kernel_px(params.reference_kernel_px, h),
+            scaled_kernel_px(params.reference_kernel_px, w),
+        );
+        let padded = (h + kh - 1) * (w + kw - 1);
         Ok(Self {
             height: h,
             width: w,
-            kernel_h: scaled_kernel_px(params.reference_kernel_px, h),
-            kernel_w: scaled_kernel_px(params.reference_kernel_px, w),
-            grid: vec![0; h * w],
-            row_sums: vec![0; h * w],
-            column_window: vec![0; w],
+            kernel_h: kh,
+            kernel_w: kw,
+            grid: vec![0; padded],
+            row_sums: vec![0; padded],
+            column_window: vec![0; w + kw - 1],
+            padded_out: vec![0.0; padded],
         })
+    }
+
+    /// How far off the map, px `[x, y]`, a point may lie and still reach it: the kernel spans
+    /// `k/2` pixels before its point and `k - 1 - k/2` after it.
+    pub fn reach_px(&self) -> [f32; 2] {
+        [(self.kernel_w / 2) as f32, (self.kernel_h / 2) as f32]
+    }
+
+    /// The padded grid: `[rows, columns]` and the heatmap's origin in it, `[row, column]`.
+    /// With the anchor of the module doc the output at `i` sums the grid over `i - k/2 ..= i
+    /// - k/2 + k - 1`, so the points that reach the image lie `k/2` before it to `k - 1 - k/2`
+    /// after it along each side.
+    fn padded(&self) -> ([usize; 2], [usize; 2]) {
+        let (kh, kw) = (self.kernel_h, self.kernel_w);
+        (
+            [self.height + kh - 1, self.width + kw - 1],
+            [kh / 2, kw / 2],
+        )
     }
 
     /// Heatmap height, px.
@@ -125,53 +153,70 @@ impl GazeHeatmapper {
     }
 
     /// Renders the heatmap of `points_px` (`[x, y]` continuous pixel coordinates of this heatmap)
-    /// into `out` (`height * width`, row-major) and returns how many points fell on the image.
+    /// into `out` (`height * width`, row-major) and returns how many points reach the image.
     ///
     /// A point sets its pixel `(floor(y), floor(x))` to one; several points in one pixel count
-    /// once (the paper sets sampled points "to one"). Non-finite points and points outside the
-    /// image are skipped. With no point on the image `out` is all zero ("no attention").
+    /// once (the paper sets sampled points "to one"). The convolution is taken over the plane,
+    /// not only the image: a point off the image whose kernel still overlaps it (the gaze on a
+    /// vessel at the image's edge, a tracker's error beyond it) puts that overlap on the map,
+    /// as a point inside near the edge does. Non-finite points and points whose kernel misses
+    /// the image are skipped. With no point reaching the image `out` is all zero ("no
+    /// attention"); otherwise the map's maximum is one.
     pub fn render(
         &mut self,
         points_px: &[[f32; 2]],
         out: &mut [f32],
     ) -> Result<usize, VisionError> {
         check_len("heatmap output", self.height * self.width, out.len())?;
+        let ([ph, pw], [top, left]) = self.padded();
         self.grid.fill(0);
-        let mut inside = 0;
+        let mut reaching = 0;
         let mut point_rows = [usize::MAX, 0];
         for &[x, y] in points_px {
-            // `x >= 0.0` is false for NaN, so NaN is skipped with the out-of-range points.
-            if x >= 0.0 && y >= 0.0 && x < self.width as f32 && y < self.height as f32 {
-                let row = y as usize;
-                self.grid[row * self.width + x as usize] = 1;
+            // Grid coordinates; `>= 0.0` is false for NaN, which is skipped with the points
+            // out of reach.
+            let (gx, gy) = (x.floor() + left as f32, y.floor() + top as f32);
+            if gx >= 0.0 && gy >= 0.0 && gx < pw as f32 && gy < ph as f32 {
+                let row = gy as usize;
+                self.grid[row * pw + gx as usize] = 1;
                 point_rows = [point_rows[0].min(row), point_rows[1].max(row)];
-                inside += 1;
+                reaching += 1;
             }
         }
-        if inside == 0 {
+        if reaching == 0 {
             out.fill(0.0);
             return Ok(0);
         }
-        let (max, [first_row, last_row]) = box_sum_same(
+        let [first_row, last_row] = box_sum_same(
             &self.grid,
-            [self.height, self.width],
+            [ph, pw],
             [self.kernel_h, self.kernel_w],
             point_rows,
             &mut self.row_sums,
             &mut self.column_window,
-            out,
+            &mut self.padded_out,
         );
-        let scale = 1.0 / max as f32;
-        for v in out[first_row * self.width..(last_row + 1) * self.width].iter_mut() {
+        // The image's rows that may be non-zero, cropped out of the padded sums (every
+        // point kept reaches at least one of them, so the crop's maximum is positive).
+        let first = first_row.max(top) - top;
+        let last = last_row.min(top + self.height - 1) - top;
+        out.fill(0.0);
+        let mut max = 0.0f32;
+        for r in first..=last {
+            let src = &self.padded_out[(r + top) * pw + left..][..self.width];
+            out[r * self.width..][..self.width].copy_from_slice(src);
+            max = src.iter().fold(max, |m, &v| m.max(v));
+        }
+        let scale = 1.0 / max;
+        for v in out[first * self.width..(last + 1) * self.width].iter_mut() {
             *v *= scale;
         }
-        Ok(inside)
+        Ok(reaching)
     }
 }
 
 /// Box sum of `grid` over a `kernel` window with the "same" anchor described in the module doc,
-/// written to `out` as f32; returns the largest sum and the output rows `[first, last]` that may
-/// be non-zero. Only grid rows `point_rows[0] ..=
+/// written to `out` as f32; returns the output rows `[first, last]` that may be non-zero. Only grid rows `point_rows[0] ..=
 /// point_rows[1]` may hold points: the sums are computed for them and the output rows they
 /// reach, the rest of `out` is zero (a frame's gaze covers a small part of the image).
 /// Scratch: `row_sums` (h * w) and `column_window` (w).
@@ -183,7 +228,7 @@ fn box_sum_same(
     row_sums: &mut [u32],
     column_window: &mut [u32],
     out: &mut [f32],
-) -> (u32, [usize; 2]) {
+) -> [usize; 2] {
     let [first, last] = point_rows;
     // Window of output index i: input i - before ..= i + after.
     let (before_w, after_w) = (kw / 2, kw - 1 - kw / 2);
@@ -225,7 +270,6 @@ fn box_sum_same(
             add_row(column_window, row, true);
         }
     }
-    let mut max = 0;
     for r in out_first..=out_last {
         if r + after_h < h && has_points(r + after_h) {
             add_row(column_window, r + after_h, true);
@@ -235,10 +279,9 @@ fn box_sum_same(
         }
         for (o, &acc) in out[r * w..][..w].iter_mut().zip(column_window.iter()) {
             *o = acc as f32;
-            max = max.max(acc);
         }
     }
-    (max, [out_first, out_last])
+    [out_first, out_last]
 }
 
 #[cfg(test)]

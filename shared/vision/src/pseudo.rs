@@ -20,7 +20,10 @@
 //! `z_cx, z_cy, z_x0, z_y0, z_x1, z_y1, ...`, and forms
 //! `X_m = X_l + s_c z_cx`, `Y_m = Y_l + s_c z_cy`, `x_i = X_m + s_m z_xi`, `y_i = Y_m + s_m z_yi`
 //! in f64 (`s` the scaled standard deviations), then rounds each point to f32. Points falling
-//! outside the image are dropped by the renderer but still consume their draws.
+//! outside the image are dropped before rendering (the renderer would put the part of their
+//! kernel that overlaps the image on the map, as it does for real gaze; the pseudo maps keep
+//! the paper's points on the image, as the training code draws them) but still consume their
+//! draws.
 //! `tests/fixtures/pseudo_heatmap_seed7.json` holds one such draw with the resulting map's sum
 //! and sample pixels, so a second implementation can check its renderer against the points.
 
@@ -98,6 +101,8 @@ pub struct PseudoHeatmapGenerator {
     /// N, the number of points per map.
     point_count: usize,
     points: Vec<[f32; 2]>,
+    /// The points that fell on the image, rendered.
+    inside: Vec<[f32; 2]>,
     /// Standard deviations `[x, y]` of the centroid at this size, px.
     centroid_std_px: [f64; 2],
     /// Standard deviations `[x, y]` of the points at this size, px.
@@ -118,6 +123,7 @@ impl PseudoHeatmapGenerator {
             renderer,
             point_count: params.points,
             points: Vec::with_capacity(params.points),
+            inside: Vec::with_capacity(params.points),
             centroid_std_px: std(params.centroid_variance_px2),
             point_std_px: std(params.point_variance_px2),
         })
@@ -154,7 +160,14 @@ impl PseudoHeatmapGenerator {
         out: &mut [f32],
     ) -> Result<PseudoSample, VisionError> {
         let centroid_px = self.sample_points(rng, label_centre_px);
-        let points_inside = self.renderer.render(&self.points, out)?;
+        let [w, h] = [self.renderer.width() as f32, self.renderer.height() as f32];
+        self.inside.clear();
+        self.inside.extend(
+            self.points
+                .iter()
+                .filter(|&&[x, y]| (0.0..w).contains(&x) && (0.0..h).contains(&y)),
+        );
+        let points_inside = self.renderer.render(&self.inside, out)?;
         Ok(PseudoSample {
             centroid_px,
             points_inside,

@@ -2,27 +2,26 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::collections::HashSet;
 use russ_vision::{GazeHeatmapper, HeatmapParams};
 
-/// Naive reference: set points, then for every output pixel sum the k x k window with the
-/// filter2D / convolve2d("same") anchor, then divide by the max.
+/// Naive reference: set points on the plane (a point off the image too), then for every
+/// output pixel count the points in its k x k window with the filter2D / convolve2d("same")
+/// anchor, then divide by the max.
 fn naive_heatmap(points: &[[f32; 2]], h: usize, w: usize, kh: usize, kw: usize) -> Vec<f32> {
-    let mut grid = vec![0u32; h * w];
-    for &[x, y] in points {
-        if x >= 0.0 && y >= 0.0 && x < w as f32 && y < h as f32 {
-            grid[y as usize * w + x as usize] = 1;
-        }
-    }
+    let set: HashSet<(i64, i64)> = points
+        .iter()
+        .filter(|p| p[0].is_finite() && p[1].is_finite())
+        .map(|&[x, y]| (x.floor() as i64, y.floor() as i64))
+        .collect();
     let mut out = vec![0.0f32; h * w];
-    for r in 0..h as isize {
-        for c in 0..w as isize {
+    for r in 0..h as i64 {
+        for c in 0..w as i64 {
             let mut sum = 0;
-            for j in 0..kh as isize {
-                for i in 0..kw as isize {
-                    let (rr, cc) = (r - kh as isize / 2 + j, c - kw as isize / 2 + i);
-                    if rr >= 0 && cc >= 0 && rr < h as isize && cc < w as isize {
-                        sum += grid[rr as usize * w + cc as usize];
-                    }
+            for j in 0..kh as i64 {
+                for i in 0..kw as i64 {
+                    let (rr, cc) = (r - kh as i64 / 2 + j, c - kw as i64 / 2 + i);
+                    sum += u32::from(set.contains(&(cc, rr)));
                 }
             }
             out[r as usize * w + c as usize] = sum as f32;
@@ -50,8 +49,10 @@ fn running_sums_match_the_naive_convolution_on_random_inputs() {
         let mut hm = GazeHeatmapper::new(&params).unwrap();
         let [kh, kw] = hm.kernel_px();
         let n = rng.random_range(0..30);
+        let reach = [2.0 * kw as f32 + 2.0, 2.0 * kh as f32 + 2.0];
         // Every other case clusters the points like a fixation (few rows hold points); points
-        // off the image and NaN exercise the skipping.
+        // off the image (within the kernel's reach and beyond it) and NaN exercise the
+        // overlap and the skipping.
         let spread = if case % 2 == 0 {
             3.0
         } else {
@@ -64,8 +65,10 @@ fn running_sums_match_the_naive_convolution_on_random_inputs() {
         let mut points: Vec<[f32; 2]> = (0..n)
             .map(|_| {
                 [
-                    (centre[0] + rng.random_range(-spread..spread)).clamp(-5.0, w as f32 + 5.0),
-                    (centre[1] + rng.random_range(-spread..spread)).clamp(-5.0, h as f32 + 5.0),
+                    (centre[0] + rng.random_range(-spread..spread))
+                        .clamp(-reach[0], w as f32 + reach[0]),
+                    (centre[1] + rng.random_range(-spread..spread))
+                        .clamp(-reach[1], h as f32 + reach[1]),
                 ]
             })
             .collect();
@@ -83,20 +86,42 @@ fn running_sums_match_the_naive_convolution_on_random_inputs() {
 }
 
 #[test]
-fn no_valid_sample_gives_an_all_zero_map() {
+fn no_sample_within_the_kernels_reach_gives_an_all_zero_map() {
     let mut hm = GazeHeatmapper::new(&HeatmapParams::default()).unwrap();
     let mut out = vec![1.0f32; 64 * 64];
     assert_eq!(hm.render(&[], &mut out).unwrap(), 0);
     assert!(out.iter().all(|&v| v == 0.0));
     out.fill(1.0);
-    let off_image = [
-        [-1.0, 3.0],
-        [64.0, 3.0],
+    // At 64 px the 8 px kernel puts a point in pixel p on the map's pixels p - 3 ..= p + 4, so
+    // points in pixel -5 or 67 and beyond miss it.
+    let out_of_reach = [
+        [-4.5, 3.0],
+        [67.0, 3.0],
+        [10.0, -4.01],
+        [10.0, 67.5],
         [f32::INFINITY, 1.0],
         [2.0, f32::NAN],
     ];
-    assert_eq!(hm.render(&off_image, &mut out).unwrap(), 0);
+    assert_eq!(hm.render(&out_of_reach, &mut out).unwrap(), 0);
     assert!(out.iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn a_point_just_off_the_image_puts_its_kernels_overlap_on_the_map() {
+    let mut hm = GazeHeatmapper::new(&HeatmapParams::default()).unwrap();
+    let mut out = vec![0.0f32; 64 * 64];
+    // In row -2, 2 px above the top edge, column 30: it reaches rows -5 ..= 2, so rows 0, 1 and
+    // 2 of the image, and columns 27 ..= 34.
+    assert_eq!(hm.render(&[[30.5, -1.5]], &mut out).unwrap(), 1);
+    for r in 0..64 {
+        for c in 0..64 {
+            let inside = r <= 2 && (27..=34).contains(&c);
+            assert_eq!(out[r * 64 + c], f32::from(u8::from(inside)), "({r}, {c})");
+        }
+    }
+    // One in the first row reaches rows 0 ..= 4.
+    hm.render(&[[30.5, 0.5]], &mut out).unwrap();
+    assert_eq!(out.iter().filter(|&&v| v == 1.0).count(), 5 * 8);
 }
 
 #[test]
