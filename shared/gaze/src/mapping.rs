@@ -185,8 +185,8 @@ impl ScreenMapping {
         let x = (f64::from(screen_xy[0]) - self.origin[0]) * self.scale[0];
         let y = (f64::from(screen_xy[1]) - self.origin[1]) * self.scale[1];
         let [mx, my] = margin_px.map(f64::from);
-        let inside = (-mx..self.size_px[0] + mx).contains(&x)
-            && (-my..self.size_px[1] + my).contains(&y);
+        let inside =
+            (-mx..self.size_px[0] + mx).contains(&x) && (-my..self.size_px[1] + my).contains(&y);
         inside.then_some([x as f32, y as f32])
     }
 

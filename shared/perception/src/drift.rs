@@ -25,9 +25,12 @@
 //! one ambiguous fixation (the gaze between two vessels) predicts the next fixation elsewhere
 //! wrongly and waits.
 //!
-//! A frame counts as a fixation when its heatmap has mass and its centroid moved at most
-//! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
-//! several pixels a frame, a fixation by the tracker noise).
+//! A frame counts as a fixation when its heatmap has mass, none of it on the image's border,
+//! and its centroid moved at most `max_step_px` since the previous frame's (a velocity
+//! threshold: saccades move the gaze by several pixels a frame, a fixation by the tracker
+//! noise). A heatmap on the border was cut off by the image's edge (a gaze point near it or
+//! just beyond it, whose kernel's overlap alone is on the map): its centroid lies inside of the
+//! gaze point by up to half a kernel, and would vote for an offset that is not the tracker's.
 //!
 //! The gaze renderer's even kernel puts every heatmap half a pixel past its gaze point
 //! ([`russ_vision::heatmap::centroid_shift_px`]), the pseudo heatmaps the estimator was
@@ -402,8 +405,11 @@ impl GazeDriftCorrector {
 
     /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
     /// `max_step_px` since the previous frame.
+    /// A heatmap cut off by the image's edge is none: its centroid lies inside of the gaze.
     fn note_fixation(&mut self, seq: u64, heatmap: &[f32]) {
-        let Some(centroid) = centroid(heatmap, self.heatmap_side) else {
+        let centroid = centroid(heatmap, self.heatmap_side)
+            .filter(|_| !touches_edge(heatmap, self.heatmap_side));
+        let Some(centroid) = centroid else {
             self.previous = None;
             return;
         };
@@ -494,6 +500,22 @@ fn check_length(what: &'static str, seq: u64, side: usize, got: usize) -> Result
             got,
         })
     }
+}
+
+/// Share of a heatmap's maximum from which a pixel on its border says the image's edge cut
+/// the heatmap off. The renderer's kernel puts at least `1/n` of the maximum on every pixel it
+/// covers, `n` the frame's samples (4 at 120 Hz and 30 fps, 8 at 250 Hz), while a point's
+/// kernel that ends inside the image leaves its border at zero.
+const EDGE_SHARE: f32 = 0.1;
+
+/// Whether a square heatmap (maximum one) has mass on its outer rows or columns: the image's
+/// edge cut a kernel off there, and the centroid lies inside of its gaze point (by up to half
+/// a kernel for a point just off the image, whose overlap alone is on the map).
+fn touches_edge(heatmap: &[f32], side: usize) -> bool {
+    let last = side - 1;
+    let rows = heatmap[..side].iter().chain(&heatmap[last * side..]);
+    let columns = (0..side).flat_map(|r| [&heatmap[r * side], &heatmap[r * side + last]]);
+    rows.chain(columns).any(|&v| v >= EDGE_SHARE)
 }
 
 /// The mass-weighted centroid of a square heatmap, px (pixel centres at +0.5), or `None`
@@ -812,6 +834,34 @@ mod tests {
         let counters = c.counters();
         assert_eq!((counters.fixations, counters.votes), (0, 0), "{counters:?}");
         assert_eq!(counters.vessel_maps, 100);
+    }
+
+    #[test]
+    fn a_heatmap_cut_off_by_the_images_edge_is_no_fixation() {
+        use russ_vision::heatmap::{GazeHeatmapper, HeatmapParams};
+        let mut renderer = GazeHeatmapper::new(&HeatmapParams {
+            height_px: HEATMAP,
+            width_px: HEATMAP,
+            reference_kernel_px: 30,
+        })
+        .unwrap();
+        let mut heatmap = vec![0.0; HEATMAP * HEATMAP];
+        // 1.5 px above the image (its kernel's overlap alone is on the map, centroid inside),
+        // just inside the right edge, and in the middle.
+        for (at, fixations) in [([16.0, -1.5], 0), ([31.2, 16.0], 0), ([16.0, 16.0], 4)] {
+            let mut c = GazeDriftCorrector::new(
+                &DriftCorrectionParams::default(),
+                HEATMAP,
+                russ_vision::heatmap::scaled_kernel_px(30, HEATMAP),
+                MAP,
+            )
+            .unwrap();
+            renderer.render(&[at], &mut heatmap).unwrap();
+            for seq in 0..5 {
+                c.observe_gaze(seq, &heatmap).unwrap();
+            }
+            assert_eq!(c.counters().fixations, fixations, "gaze at {at:?}");
+        }
     }
 
     #[test]

@@ -6,9 +6,13 @@
 //! gives 15 at 128 and 8 at 64.
 //!
 //! The convolution uses the anchor of OpenCV's `filter2D` and of SciPy's
-//! `convolve2d(mode="same")` with zero padding: output `(r, c)` is the sum of the grid over rows
+//! `convolve2d(mode="same")`: output `(r, c)` is the sum of the grid over rows
 //! `r - kh/2 ..= r - kh/2 + kh - 1` and columns `c - kw/2 ..= c - kw/2 + kw - 1` (integer
-//! division), so a Python reimplementation with either library reproduces these maps exactly.
+//! division). The grid is the plane, not only the image: a point up to `k/2` px before the
+//! image or `k - 1 - k/2` px after it still puts the part of its kernel that overlaps the image
+//! on the map, as the same point would on a larger screen. With every point on the image this is
+//! either library with zero padding; with points off it, a Python reimplementation pads the
+//! grid by `k/2` before and `k - 1 - k/2` after each side, convolves and crops.
 //! It is computed with two running-sum passes (rows, then columns) over integer counts, so the
 //! cost is `O(h * w)` whatever the kernel size, and the box sums are exact.
 
@@ -126,9 +130,9 @@ impl GazeHeatmapper {
     }
 
     /// The padded grid: `[rows, columns]` and the heatmap's origin in it, `[row, column]`.
-    /// With the anchor of the module doc the output at `i` sums the grid over `i - k/2 ..= i
-    /// - k/2 + k - 1`, so the points that reach the image lie `k/2` before it to `k - 1 - k/2`
-    /// after it along each side.
+    /// With the anchor of the module doc the output at `i` sums the grid over
+    /// `i - k/2 ..= i - k/2 + k - 1`, so the points that reach the image lie `k/2` before it to
+    /// `k - 1 - k/2` after it along each side.
     fn padded(&self) -> ([usize; 2], [usize; 2]) {
         let (kh, kw) = (self.kernel_h, self.kernel_w);
         (

@@ -2,8 +2,8 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::HashSet;
 use russ_vision::{GazeHeatmapper, HeatmapParams};
+use std::collections::HashSet;
 
 /// Naive reference: set points on the plane (a point off the image too), then for every
 /// output pixel count the points in its k x k window with the filter2D / convolve2d("same")
