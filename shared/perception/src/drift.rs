@@ -28,9 +28,12 @@
 //! A frame counts as a fixation when its heatmap has mass, none of it on the image's border,
 //! and its centroid moved at most `max_step_px` since the previous frame's (a velocity
 //! threshold: saccades move the gaze by several pixels a frame, a fixation by the tracker
-//! noise). A heatmap on the border was cut off by the image's edge (a gaze point near it or
-//! just beyond it, whose kernel's overlap alone is on the map): its centroid lies inside of the
-//! gaze point by up to half a kernel, and would vote for an offset that is not the tracker's.
+//! noise). A heatmap on the border is gaze at the image's edge, where the edge cuts off both
+//! what the fixation would be paired with: the heatmap (of gaze just beyond the edge only the
+//! kernels' overlap is on the map, its centroid up to half a kernel inside of the gaze) and the
+//! vessel looked at (its visible pixels lie inside of its centre, where the operator looks).
+//! Such a fixation votes for an offset that is not the tracker's; correcting its gaze point
+//! alone does not mend the vessel's half (docs/ARCHITECTURE.md, Gaze drift correction).
 //!
 //! The gaze renderer's even kernel puts every heatmap half a pixel past its gaze point
 //! ([`russ_vision::heatmap::centroid_shift_px`]), the pseudo heatmaps the estimator was
@@ -404,8 +407,7 @@ impl GazeDriftCorrector {
     }
 
     /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
-    /// `max_step_px` since the previous frame.
-    /// A heatmap cut off by the image's edge is none: its centroid lies inside of the gaze.
+    /// `max_step_px` since the previous frame and the heatmap is not at the image's edge.
     fn note_fixation(&mut self, seq: u64, heatmap: &[f32]) {
         let centroid = centroid(heatmap, self.heatmap_side)
             .filter(|_| !touches_edge(heatmap, self.heatmap_side));
@@ -508,9 +510,8 @@ fn check_length(what: &'static str, seq: u64, side: usize, got: usize) -> Result
 /// kernel that ends inside the image leaves its border at zero.
 const EDGE_SHARE: f32 = 0.1;
 
-/// Whether a square heatmap (maximum one) has mass on its outer rows or columns: the image's
-/// edge cut a kernel off there, and the centroid lies inside of its gaze point (by up to half
-/// a kernel for a point just off the image, whose overlap alone is on the map).
+/// Whether a square heatmap (maximum one) has mass on its outer rows or columns: gaze at the
+/// image's edge, which cut off a kernel there (see the module doc).
 fn touches_edge(heatmap: &[f32], side: usize) -> bool {
     let last = side - 1;
     let rows = heatmap[..side].iter().chain(&heatmap[last * side..]);
