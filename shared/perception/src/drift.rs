@@ -409,9 +409,8 @@ impl GazeDriftCorrector {
     /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
     /// `max_step_px` since the previous frame and the heatmap is not at the image's edge.
     fn note_fixation(&mut self, seq: u64, heatmap: &[f32]) {
-        let centroid = centroid(heatmap, self.heatmap_side)
-            .filter(|_| !touches_edge(heatmap, self.heatmap_side));
-        let Some(centroid) = centroid else {
+        let edge = touches_edge(heatmap, self.heatmap_side);
+        let Some(centroid) = centroid(heatmap, self.heatmap_side).filter(|_| !edge) else {
             self.previous = None;
             return;
         };
