@@ -184,6 +184,64 @@ fn eval_seg_and_estimator_write_their_tables() {
     ] {
         assert!(md.contains(label), "dice.md lacks {label}:\n{md}");
     }
+    // dice_samples.csv holds every simulated sample behind the table: per row and column, as
+    // many as the table counts, with the table's mean, and each where it was scored.
+    let csv = std::fs::read_to_string(out.join("dice_samples.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("row,sweep,recording,frame,vessel,column,dice")
+    );
+    let mut sums: std::collections::BTreeMap<(String, String), (u64, f64)> = Default::default();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 7, "{line}");
+        let (row, sweep, recording, frame, vessel, column) = (f[0], f[1], f[2], f[3], f[4], f[5]);
+        assert_eq!(sweep, "v000/s00", "{line}");
+        let gaze_row = ["raw_gaze", "estimated_learned", "estimated_heuristic"].contains(&row);
+        assert_eq!(
+            recording.parse::<u64>().is_ok(),
+            gaze_row,
+            "a recording exactly on the gaze rows: {line}"
+        );
+        assert_eq!(frame.parse::<u64>().unwrap() % 2, 0, "--frame-stride 2: {line}");
+        let expected_column = match vessel {
+            "" => "all",
+            "2" => "deep",
+            _ => "superficial",
+        };
+        assert_eq!(column, expected_column, "{line}");
+        assert_eq!(vessel.is_empty(), row == "zero", "{line}");
+        let dice: f64 = f[6].parse().unwrap();
+        assert!((0.0..=1.0).contains(&dice), "{line}");
+        for c in [column, "all"] {
+            let e = sums.entry((row.to_string(), c.to_string())).or_default();
+            e.0 += 1;
+            e.1 += dice;
+            if column == "all" {
+                break;
+            }
+        }
+    }
+    for (row, id) in ids.iter().enumerate() {
+        for (column, key) in [
+            ("superficial", "sim_superficial"),
+            ("deep", "sim_deep"),
+            ("all", "sim_all"),
+        ] {
+            let c = cell(row, key);
+            let got = sums.get(&(id.to_string(), column.to_string()));
+            match c["n"].as_u64() {
+                None => assert!(got.is_none(), "{id} {column}: samples without a cell"),
+                Some(n) => {
+                    let &(count, sum) = got.unwrap_or_else(|| panic!("{id} {column}: none"));
+                    assert_eq!(count, n, "{id} {column}");
+                    let mean = c["mean"].as_f64().unwrap();
+                    assert!((sum / count as f64 - mean).abs() < 1e-5, "{id} {column}");
+                }
+            }
+        }
+    }
 
     let est = eval_estimator(data_s, manifest_s, &out, &[]);
     assert_eq!(est["format"], "russ-eval-estimator");

@@ -13,7 +13,9 @@ pub mod switches;
 use clap::{Args, Subcommand};
 use data::{SimIndex, SimSweep, VesselClass, default_holdout, load_real_validation};
 use pipeline::{Models, PseudoHeatmaps, Replay, recording_order, sample_seed, segment_real};
-use report::{Column, DiceTable, FollowStats, RealInfo, Row, RunInfo, SimInfo, Source};
+use report::{
+    Column, DiceTable, FollowStats, RealInfo, Row, RunInfo, SimInfo, SimSampleAt, Source,
+};
 use russ_infer::Variant;
 use russ_perception::SegmenterMode;
 use russ_perception::segmenter::Segmenter;
@@ -332,11 +334,10 @@ fn class_column(vessel_id: u8) -> Option<Column> {
     })
 }
 
-/// Adds a simulated sample's Dice to its class column and to "sim all".
-fn add_sim(table: &mut DiceTable, row: Row, vessel_id: u8, dice: f32) {
-    if let Some(column) = class_column(vessel_id) {
-        table.add(row, column, dice);
-        table.add(row, Column::SimAll, dice);
+/// Adds a simulated sample's Dice on its target vessel to its class column and to "sim all".
+fn add_sim(table: &mut DiceTable, row: Row, at: SimSampleAt, dice: f32) {
+    if let Some(column) = at.vessel.and_then(class_column) {
+        table.add_sim(row, column, at, dice);
     }
 }
 
@@ -394,7 +395,14 @@ fn eval_sim_seg(
     for (volunteer, sweep_index) in held_out.sweeps {
         let sweep = index.load(volunteer, sweep_index, side, operator.as_ref())?;
         let name = sweep_name(&sweep);
+        let sweep_at = info.sweeps.len();
         info.sweeps.push(name.clone());
+        let at = |recording: Option<usize>, frame: usize, vessel: Option<u8>| SimSampleAt {
+            sweep: sweep_at,
+            recording,
+            frame,
+            vessel,
+        };
         let frame_hw = [sweep.frames.shape()[1], sweep.frames.shape()[2]];
         let spacing = index.spacing_mm(frame_hw);
         let segmenters = SegmenterPair::for_size(&mut pair, models, frame_hw)?;
@@ -409,7 +417,7 @@ fn eval_sim_seg(
                     add_sim(
                         table,
                         Row::UnetBaseline,
-                        id,
+                        at(None, t, Some(id)),
                         russ_vision::dice(&mask, target)?,
                     );
                 }
@@ -427,7 +435,12 @@ fn eval_sim_seg(
                     segmenters
                         .guided
                         .segment(frame, spacing, Some(&heatmap), &mut mask)?;
-                    add_sim(table, Row::Pseudo, id, russ_vision::dice(&mask, target)?);
+                    add_sim(
+                        table,
+                        Row::Pseudo,
+                        at(None, t, Some(id)),
+                        russ_vision::dice(&mask, target)?,
+                    );
                 }
             }
             union.fill(0);
@@ -440,7 +453,12 @@ fn eval_sim_seg(
             }
             if any {
                 segmenters.guided.segment(frame, spacing, None, &mut mask)?;
-                table.add(Row::Zero, Column::SimAll, russ_vision::dice(&mask, &union)?);
+                table.add_sim(
+                    Row::Zero,
+                    Column::SimAll,
+                    at(None, t, None),
+                    russ_vision::dice(&mask, &union)?,
+                );
             }
         }
         eprintln!(
@@ -469,7 +487,12 @@ fn eval_sim_seg(
                     Some(&heatmap),
                     &mut mask,
                 )?;
-                add_sim(table, Row::RawGaze, id, russ_vision::dice(&mask, target)?);
+                add_sim(
+                    table,
+                    Row::RawGaze,
+                    at(Some(r), t, Some(id)),
+                    russ_vision::dice(&mask, target)?,
+                );
             }
             for (row, estimator) in [
                 (Row::EstimatedLearned, &mut learned),
@@ -489,7 +512,7 @@ fn eval_sim_seg(
                         let id = intention[t];
                         if let Some(target) = sweep.visible_mask(t, id) {
                             match russ_vision::dice(mask, target) {
-                                Ok(d) => add_sim(table, row, id, d),
+                                Ok(d) => add_sim(table, row, at(Some(r), t, Some(id)), d),
                                 Err(e) => result = Err(e),
                             }
                         }

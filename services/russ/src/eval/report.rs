@@ -1,5 +1,6 @@
 //! The tables of the evaluation and the files they are written to: `dice.md`/`dice.json`
-//! (Table I) and `estimator.md`/`estimator.json` (false switches and switch latency).
+//! (Table I), `dice_samples.csv` (every simulated sample behind it) and
+//! `estimator.md`/`estimator.json` (false switches and switch latency).
 
 use super::EvalError;
 use super::pipeline::ModelInfo;
@@ -62,6 +63,18 @@ impl Row {
         Row::Zero,
     ];
 
+    /// The row's name in `dice.json` and `dice_samples.csv`.
+    fn key(self) -> &'static str {
+        match self {
+            Row::UnetBaseline => "unet_baseline",
+            Row::Pseudo => "pseudo",
+            Row::RawGaze => "raw_gaze",
+            Row::EstimatedLearned => "estimated_learned",
+            Row::EstimatedHeuristic => "estimated_heuristic",
+            Row::Zero => "zero",
+        }
+    }
+
     fn label(self) -> &'static str {
         match self {
             Row::UnetBaseline => "U-Net baseline (image only, cannot choose)",
@@ -112,10 +125,33 @@ impl Column {
     }
 }
 
-/// Dice scores collected per row and column.
+/// Where a simulated sample was scored, for `dice_samples.csv`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimSampleAt {
+    /// Index into [`SimInfo::sweeps`].
+    pub sweep: usize,
+    /// The gaze recording replayed; `None` for the rows that use no gaze.
+    pub recording: Option<usize>,
+    pub frame: usize,
+    /// The target vessel; `None` for the zero row's union of every vessel.
+    pub vessel: Option<u8>,
+}
+
+/// One simulated sample of Table I: which row scored it, where, in which column and how.
+#[derive(Debug, Clone, Copy)]
+struct SimSample {
+    row: Row,
+    at: SimSampleAt,
+    column: Column,
+    dice: f32,
+}
+
+/// Dice scores collected per row and column, and every simulated sample with where it was
+/// scored (a table's mean alone cannot say which recording or which frames pulled it down).
 #[derive(Debug, Default)]
 pub struct DiceTable {
     scores: BTreeMap<(Row, Column), Vec<f64>>,
+    sim_samples: Vec<SimSample>,
 }
 
 impl DiceTable {
@@ -124,6 +160,21 @@ impl DiceTable {
             .entry((row, column))
             .or_default()
             .push(f64::from(dice));
+    }
+
+    /// Adds a simulated sample to `column` (its class column, or "sim all" for the zero row)
+    /// and, for a class column, to "sim all" too.
+    pub fn add_sim(&mut self, row: Row, column: Column, at: SimSampleAt, dice: f32) {
+        self.add(row, column, dice);
+        if column != Column::SimAll {
+            self.add(row, Column::SimAll, dice);
+        }
+        self.sim_samples.push(SimSample {
+            row,
+            at,
+            column,
+            dice,
+        });
     }
 
     pub fn summary(&self, row: Row, column: Column) -> Option<Summary> {
@@ -255,7 +306,33 @@ fn sim_md(run: &RunInfo) -> String {
     md
 }
 
-/// Writes `dice.json` and `dice.md` into `out`; returns the markdown.
+/// `dice_samples.csv`: one line per simulated sample, `row,sweep,recording,frame,vessel,
+/// column,dice` (recording and vessel empty where the row has none).
+fn samples_csv(run: &RunInfo, table: &DiceTable) -> String {
+    let sweeps = run.sim.as_ref().map_or(&[][..], |s| &s.sweeps[..]);
+    let mut csv = String::from("row,sweep,recording,frame,vessel,column,dice\n");
+    for s in &table.sim_samples {
+        let column = match s.column {
+            Column::SimSuperficial => "superficial",
+            Column::SimDeep => "deep",
+            Column::SimAll => "all",
+            Column::Real => "real",
+        };
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{column},{:.6}",
+            s.row.key(),
+            sweeps.get(s.at.sweep).map_or("?", String::as_str),
+            s.at.recording.map_or_else(String::new, |r| r.to_string()),
+            s.at.frame,
+            s.at.vessel.map_or_else(String::new, |v| v.to_string()),
+            s.dice
+        );
+    }
+    csv
+}
+
+/// Writes `dice.json`, `dice.md` and `dice_samples.csv` into `out`; returns the markdown.
 pub fn write_dice(out: &Path, run: &RunInfo, table: &DiceTable) -> Result<String, EvalError> {
     let rows: Vec<DiceRowJson> = Row::ALL
         .iter()
@@ -312,8 +389,11 @@ pub fn write_dice(out: &Path, run: &RunInfo, table: &DiceTable) -> Result<String
         }
         md += "\n";
     }
+    md += "\nEvery simulated sample, with its sweep, recording, frame and vessel: \
+           `dice_samples.csv`.\n";
     let _ = writeln!(md, "\nCommand: `{}`", run.command);
     write_file(&out.join("dice.md"), &md)?;
+    write_file(&out.join("dice_samples.csv"), &samples_csv(run, table))?;
     Ok(md)
 }
 
