@@ -204,7 +204,11 @@ fn eval_seg_and_estimator_write_their_tables() {
             gaze_row,
             "a recording exactly on the gaze rows: {line}"
         );
-        assert_eq!(frame.parse::<u64>().unwrap() % 2, 0, "--frame-stride 2: {line}");
+        assert_eq!(
+            frame.parse::<u64>().unwrap() % 2,
+            0,
+            "--frame-stride 2: {line}"
+        );
         let expected_column = match vessel {
             "" => "all",
             "2" => "deep",

@@ -161,18 +161,20 @@ class IntentionEstimator(nn.Module):
         followed = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
         # Where the followed masks hold more than one vessel (a segmenter that was given two,
         # or one vessel and the branch that splits off it), the gaze says which one is
-        # followed: the mask's connected part under the core of the recent gaze, in proportion
-        # to how much of that gaze is on or next to the masks (none during a glance or a blink,
-        # which then leave the whole mask; a core on no mask pixel leaves it too). Without
-        # this a mask of two vessels is a fixed point: attention on both makes the segmenter
-        # segment both. A round neighbourhood of the gaze is not enough: it holds a branch
-        # that splits off the followed vessel until the branch is far from it.
+        # followed: the masks' connected part under the core of the recent gaze (a core on no
+        # mask pixel, the gaze beside the vessels: the masks' part near the core), in
+        # proportion to how much of that gaze is on or next to the masks (none during a glance
+        # or a blink, which then leave the whole mask). Without this a mask of two vessels is a
+        # fixed point: attention on both makes the segmenter segment both. A round
+        # neighbourhood of the gaze is not enough: it holds a branch that splits off the
+        # followed vessel until the branch is far from it.
         r = self.radii[-1]
         present = (followed > 0).float()
-        seed = present * (normalised(recent) > NEAR_LEVEL).float()
+        core = (normalised(recent) > NEAR_LEVEL).float()
+        seed = present * core
         looked = component(seed, present, self.reach)
         seeded = torch.clamp(seed.sum(dim=(2, 3), keepdim=True) / self.area, 0.0, 1.0)
-        near = seeded * looked + (1.0 - seeded)
+        near = seeded * looked + (1.0 - seeded) * dilate(core, r)
         on = (recent * dilate(followed, r)).sum(dim=(2, 3), keepdim=True) \
             / (recent.sum(dim=(2, 3), keepdim=True) + EPS)
         followed = followed * (on * near + (1.0 - on))
