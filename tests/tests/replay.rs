@@ -44,10 +44,11 @@ fn masks_by_frame(recording: &Path) -> BTreeMap<u64, Vec<u8>> {
 fn two_replays_of_a_recording_make_the_same_masks_bit_for_bit_at_any_speed() {
     let dir = tempfile::tempdir().unwrap();
     let config = short_scan_config(dir.path(), &unique_domain("replay"), 0.005);
-    // The short scan holds about 30 voting fixations: let the drift correction start after 10,
-    // so that the replays' masks depend on it.
+    // The short scan holds up to about 30 voting fixations, and as few as 3 were seen (the live
+    // run's gaze decides): let the drift correction start after 2, so that the replays' masks
+    // depend on it.
     let text = std::fs::read_to_string(&config).unwrap();
-    let sooner = text.replacen("min_fixations = 30 ", "min_fixations = 10 ", 1);
+    let sooner = text.replacen("min_fixations = 30 ", "min_fixations = 2 ", 1);
     assert_ne!(sooner, text, "the test config sets min_fixations = 30");
     std::fs::write(&config, sooner).unwrap();
     let stdout = run_demo(&config, &dir.path().join("demo"), &[]);
