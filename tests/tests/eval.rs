@@ -218,13 +218,15 @@ fn eval_seg_and_estimator_write_their_tables() {
         assert_eq!(vessel.is_empty(), row == "zero", "{line}");
         let dice: f64 = f[6].parse().unwrap();
         assert!((0.0..=1.0).contains(&dice), "{line}");
-        for c in [column, "all"] {
+        let counted: &[&str] = if column == "all" {
+            &["all"]
+        } else {
+            &[column, "all"]
+        };
+        for c in counted {
             let e = sums.entry((row.to_string(), c.to_string())).or_default();
             e.0 += 1;
             e.1 += dice;
-            if column == "all" {
-                break;
-            }
         }
     }
     for (row, id) in ids.iter().enumerate() {

@@ -41,9 +41,8 @@ impl Summary {
     }
 }
 
-/// A row of Table I: what guided the segmenter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "snake_case")]
+/// A row of Table I: what guided the segmenter. Serialised as its [`Row::key`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Row {
     UnetBaseline,
     Pseudo,
@@ -92,6 +91,12 @@ impl Row {
             self,
             Row::RawGaze | Row::EstimatedLearned | Row::EstimatedHeuristic
         )
+    }
+}
+
+impl Serialize for Row {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.key())
     }
 }
 
