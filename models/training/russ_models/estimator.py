@@ -46,9 +46,19 @@ VALID_MASS = 8.0
 # Mask mass (px at 64x64) at which a mask counts as present.
 MASK_MASS = 4.0
 EPS = 1e-6
-# Level of the normalised recent gaze map above which a pixel is "near the gaze" (before the
-# dilation by the largest radius): the kernel's core, about 5 px across at 64x64.
+# Level of the normalised recent gaze map above which a pixel is the gaze's core (the kernel's
+# core, about 5 px across at 64x64): the followed masks' part connected to it is looked at.
 NEAR_LEVEL = 0.3
+# Geodesic reach of the followed vessel's part under the gaze (px at 64x64): a lumen is at most
+# 3.3 mm across (shared/sim/DATASET.md), 6 px at 0.6 mm per px, and a segmenter's mask and the
+# union of the newest masks of a moving vessel are wider.
+COMPONENT_REACH_64 = 8
+# Share of the recent gaze on or next to the followed masks at which the gaze counts as wholly on
+# them (and *followed* is wholly their part under it). A fixation on a vessel puts 0.9 of the
+# recent gaze there with the training operator, 0.6-0.8 with the noisy tracker's jitter
+# (models/training/RUNS.md, run 19); taken as a proportion, the rest of the masks kept 0.2-0.4
+# of their weight, enough to keep the old vessel segmented beside the new one after a switch.
+ON_FULL = 0.5
 HYPOTHESES = ("followed", "looked at", "dwelt on")
 
 
@@ -106,6 +116,16 @@ def dilate(masks: torch.Tensor, radius: int) -> torch.Tensor:
     return F.max_pool2d(columns, (1, k), stride=1, padding=(0, radius))
 
 
+def component(seed: torch.Tensor, mask: torch.Tensor, steps: int) -> torch.Tensor:
+    """[B, 1, H, W] the pixels of the 0/1 `mask` connected (8-neighbours) to the 0/1 `seed`
+    within `steps` pixels along the mask: `steps` geodesic dilations, each a 3x3 max then the
+    mask. A vessel `steps` px across is reached whole from any seed pixel on it."""
+    grown = seed
+    for _ in range(steps):
+        grown = F.max_pool2d(grown, 3, stride=1, padding=1) * mask
+    return grown
+
+
 def normalised(maps: torch.Tensor) -> torch.Tensor:
     """[B, 1, H, W] divided by its maximum (all-zero stays zero)."""
     return maps / (maps.amax(dim=(2, 3), keepdim=True) + EPS)
@@ -116,6 +136,7 @@ class IntentionEstimator(nn.Module):
         super().__init__()
         self.frames, self.size = frames, size
         self.radii = [round(r * size / 64) for r in DILATIONS_64]
+        self.reach = round(COMPONENT_REACH_64 * size / 64)
         self.area = (size / 64) ** 2
         # Temporal weights of the "looked at" map, newest last; they start on the newest frames.
         self.recent_logits = nn.Parameter(torch.linspace(-2.0, 0.0, RECENT_FRAMES))
@@ -144,15 +165,25 @@ class IntentionEstimator(nn.Module):
         weights = torch.softmax(self.recent_logits, dim=0).view(1, RECENT_FRAMES, 1, 1)
         recent = (gaze[:, -RECENT_FRAMES:] * weights).sum(dim=1, keepdim=True)
         followed = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
-        # Where the followed masks hold more than one vessel (a segmenter that was given two),
-        # the gaze says which one is followed: the part of the masks near the recent gaze, in
-        # proportion to how much of that gaze is on or next to them (none during a glance or a
-        # blink, which then leave the whole mask). Without this a mask of two vessels is a
-        # fixed point: attention on both makes the segmenter segment both.
+        # Where the followed masks hold more than one vessel (a segmenter that was given two,
+        # or one vessel and the branch that splits off it), the gaze says which one is
+        # followed: the masks' connected part under the core of the recent gaze (a core on no
+        # mask pixel, the gaze beside the vessels: the masks' part near the core), in
+        # proportion to how much of that gaze is on or next to the masks, wholly from
+        # `ON_FULL` on (none during a glance or a blink, which then leave the whole mask).
+        # Without this a mask of two vessels is a fixed point: attention on both makes the
+        # segmenter segment both. A round neighbourhood of the gaze is not enough: it holds a
+        # branch that splits off the followed vessel until the branch is far from it.
         r = self.radii[-1]
-        near = dilate((normalised(recent) > NEAR_LEVEL).float(), r)
+        present = (followed > 0).float()
+        core = (normalised(recent) > NEAR_LEVEL).float()
+        seed = present * core
+        looked = component(seed, present, self.reach)
+        seeded = torch.clamp(seed.sum(dim=(2, 3), keepdim=True) / self.area, 0.0, 1.0)
+        near = seeded * looked + (1.0 - seeded) * dilate(core, r)
         on = (recent * dilate(followed, r)).sum(dim=(2, 3), keepdim=True) \
             / (recent.sum(dim=(2, 3), keepdim=True) + EPS)
+        on = torch.clamp(on / ON_FULL, 0.0, 1.0)
         followed = followed * (on * near + (1.0 - on))
         dwelt = gaze.mean(dim=1, keepdim=True)
         return torch.cat([
