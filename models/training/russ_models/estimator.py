@@ -53,11 +53,12 @@ NEAR_LEVEL = 0.3
 # 3.3 mm across (shared/sim/DATASET.md), 6 px at 0.6 mm per px, and a segmenter's mask and the
 # union of the newest masks of a moving vessel are wider.
 COMPONENT_REACH_64 = 8
-# Share of the recent gaze on or next to the followed masks at which the gaze counts as wholly on
-# them (and *followed* is wholly their part under it). A fixation on a vessel puts 0.9 of the
-# recent gaze there with the training operator, 0.6-0.8 with the noisy tracker's jitter
-# (models/training/RUNS.md, run 19); taken as a proportion, the rest of the masks kept 0.2-0.4
-# of their weight, enough to keep the old vessel segmented beside the new one after a switch.
+# Share of the recent gaze on or next to the followed masks from which the gaze counts as wholly
+# on them (and *followed* is wholly their part under it). Over fixations on the intended vessel
+# that share is 0.99 at the median with the training operator, 0.97 with the noisy tracker, but
+# under 0.87 and 0.66 in a tenth of the frames (the tracker's jitter); taken as a plain
+# proportion, the rest of the masks kept up to a third of their weight there, enough to keep the
+# old vessel segmented beside the new one after a switch (models/training/RUNS.md, run 19).
 ON_FULL = 0.5
 HYPOTHESES = ("followed", "looked at", "dwelt on")
 
