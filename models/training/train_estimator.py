@@ -298,6 +298,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch and ONNX Runtime threads")
     parser.add_argument("--evaluate", type=Path,
                         help="only run the held-out closed loop of these weights (a runs/*.pt), no training")
+    parser.add_argument("--export-weights", type=Path,
+                        help="no training: export these weights (a runs/*.pt of an earlier run) with this "
+                             "module's graph, after their held-out closed loop (for a change to the graph's "
+                             "fixed, unlearned part)")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -311,11 +315,16 @@ def main() -> None:
     volunteers = len(data.read_index(args.sim)["volunteers"])
     held = data.holdout_volunteers(volunteers)
     val_recs = recordings.load_recordings(args.sim, set(held), args.val_recordings_per_sweep)
-    if args.evaluate:
+    if args.evaluate or args.export_weights:
+        weights_path = args.evaluate or args.export_weights
         est = estimator.lite()
-        est.load_state_dict(torch.load(args.evaluate, weights_only=True))
+        est.load_state_dict(torch.load(weights_path, weights_only=True))
         scores = validate(est, seg, val_recs, args.val_every)
-        print(f"{args.evaluate}: held-out closed loop: {describe(scores)}; {follows(scores)}", flush=True)
+        print(f"{weights_path}: held-out closed loop: {describe(scores)}; {follows(scores)}", flush=True)
+        if args.export_weights:
+            export_estimator(est, args.sim, scores, held, val_recs, args.val_every,
+                             f"weights {weights_path.name} of an earlier run (models/training/RUNS.md), "
+                             f"not retrained, exported with the graph of this commit")
         return
     train_recs = recordings.load_recordings(args.sim, set(range(volunteers)) - set(held), args.recordings_per_sweep)
     for rec in train_recs:
@@ -380,19 +389,26 @@ def main() -> None:
              f"Dice {best['dice']:.3f}); seed {args.seed}, {train_minutes:.1f} min on {args.threads} CPU threads "
              f"(with loading and selection); {len(train_recs)} recordings of volunteers 0-{held[0] - 1}, "
              f"{len(pairs)} windows (every {args.stride} frames, every frame at switches and glances, drawn "
-             f"{args.event_weight:g}x as often), mask histories {', '.join(f'{k} {v:g}' for k, v in KINDS.items())}; "
-             f"validation_dice: held-out volunteers {held}, {len(val_recs)} recordings run closed loop "
-             f"(fed-back masks), 1 in {args.val_every} frames with the intended vessel in view; "
-             f"on the same frames the segmenter with: {describe(scores)}; learned: {follows(scores)}")
-    hist = (1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
+             f"{args.event_weight:g}x as often), mask histories {', '.join(f'{k} {v:g}' for k, v in KINDS.items())}")
     RUNS.mkdir(exist_ok=True)
     torch.save(est.state_dict(), RUNS / "estimator-lite.pt")
+    export_estimator(est, args.sim, scores, held, val_recs, args.val_every, notes)
+
+
+def export_estimator(est, sim: Path, scores: dict[str, float], held: list[int], val_recs, val_every: int,
+                     notes: str) -> None:
+    """Exports `est` to ONNX with its fixture and manifest entry; `notes` say how it was made, the
+    held-out closed loop's `scores` are appended and are its validation Dice."""
+    notes += (f"; validation_dice: held-out volunteers {held}, {len(val_recs)} recordings run closed loop "
+              f"(fed-back masks), 1 in {val_every} frames with the intended vessel in view; "
+              f"on the same frames the segmenter with: {describe(scores)}; learned: {follows(scores)}")
+    hist = (1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
     entry = Entry(
         name="estimator-lite",
         role="estimator",
         variant="lite",
         trained=True,
-        training_data=f"russ dataset sim {args.sim.name} (seed {data.read_index(args.sim)['seed']}), gaze recordings",
+        training_data=f"russ dataset sim {sim.name} (seed {data.read_index(sim)['seed']}), gaze recordings",
         notes=notes,
         inputs=[Tensor("gaze_history", hist), Tensor("mask_history", hist)],
         outputs=[Tensor("attention", (1, 1, HISTORY_SIZE, HISTORY_SIZE))],

@@ -260,6 +260,30 @@ fn eval_seg_and_estimator_write_their_tables() {
         let count = |key: &str| s[key].as_u64().unwrap_or_else(|| panic!("no {key} in {s}"));
         assert!(count("false_switches") <= count("glances"), "{s}");
         assert!(count("followed") <= count("switches"), "{s}");
+        // Each false switch and each switch is named by a replayed recording and frame.
+        let recordings = est["run"]["sim"]["recordings"].as_array().unwrap();
+        let named = |key: &str| {
+            let events = s[key]
+                .as_array()
+                .unwrap_or_else(|| panic!("no {key} in {s}"));
+            for e in events {
+                assert!(recordings.contains(&e["recording"]), "{key}: {e}");
+                assert!(e["frame"].as_u64().is_some(), "{key}: {e}");
+            }
+            events.len() as u64
+        };
+        assert_eq!(
+            named("false_switch_glances"),
+            count("false_switches"),
+            "{s}"
+        );
+        assert_eq!(named("switch_latencies"), count("switches"), "{s}");
+        let latencies = s["switch_latencies"].as_array().unwrap();
+        let timed = latencies
+            .iter()
+            .filter(|e| e["latency_ms"].is_f64())
+            .count();
+        assert_eq!(timed as u64, count("followed"), "{s}");
     }
     let md = std::fs::read_to_string(out.join("estimator.md")).unwrap();
     assert!(

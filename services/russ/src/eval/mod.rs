@@ -14,7 +14,8 @@ use clap::{Args, Subcommand};
 use data::{SimIndex, SimSweep, VesselClass, default_holdout, load_real_validation};
 use pipeline::{Models, PseudoHeatmaps, Replay, recording_order, sample_seed, segment_real};
 use report::{
-    Column, DiceTable, FollowStats, RealInfo, Row, RunInfo, SimInfo, SimSampleAt, Source,
+    Column, DiceTable, FollowStats, GlanceAt, RealInfo, Row, RunInfo, SimInfo, SimSampleAt, Source,
+    SwitchAt,
 };
 use russ_infer::Variant;
 use russ_perception::SegmenterMode;
@@ -622,7 +623,8 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
         let spacing = index.spacing_mm(frame_hw);
         let segmenters = SegmenterPair::for_size(&mut pair, &models, frame_hw)?;
         for r in chosen_recordings(&sweep, &args.common) {
-            info.recordings.push(format!("{name}/r{r}"));
+            let recording = format!("{name}/r{r}");
+            info.recordings.push(recording.clone());
             let mut attended: BTreeMap<Source, Vec<u8>> = BTreeMap::new();
             let raw = attended.entry(Source::RawGaze).or_default();
             for t in 0..sweep.len() {
@@ -650,6 +652,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
             for (source, seq) in &attended {
                 accumulate(
                     stats.entry(*source).or_default(),
+                    &recording,
                     &sweep,
                     &intention,
                     &looked_at,
@@ -680,9 +683,10 @@ fn attended_in(sweep: &SimSweep, t: usize, attention: &[f32]) -> u8 {
     )
 }
 
-/// Adds one recording's glances, switches and per-frame agreement to `stats`.
+/// Adds one recording's (named `recording`) glances, switches and per-frame agreement to `stats`.
 fn accumulate(
     stats: &mut FollowStats,
+    recording: &str,
     sweep: &SimSweep,
     intention: &[u8],
     looked_at: &[u8],
@@ -691,16 +695,30 @@ fn accumulate(
     let visible = |t: usize, id: u8| sweep.visible_mask(t, id).is_some();
     for glance in switches::glances(intention, looked_at, visible) {
         stats.glances += 1;
-        stats.false_switches += usize::from(switches::is_false_switch(attended, &glance));
+        if switches::is_false_switch(attended, &glance) {
+            stats.false_switches += 1;
+            stats.false_switch_glances.push(GlanceAt {
+                recording: recording.to_string(),
+                frame: glance.start,
+                frames: glance.end - glance.start,
+                glanced: glance.glanced,
+            });
+        }
     }
     for switch in switches::switches(intention) {
         stats.switches += 1;
-        if let Some(t) = switches::followed_at(attended, &switch) {
+        let latency_ms = switches::followed_at(attended, &switch)
+            .map(|t| (sweep.times_s[t] - sweep.times_s[switch.frame]) * 1000.0);
+        if let Some(ms) = latency_ms {
             stats.followed += 1;
-            stats
-                .latencies_ms
-                .push((sweep.times_s[t] - sweep.times_s[switch.frame]) * 1000.0);
+            stats.latencies_ms.push(ms);
         }
+        stats.switch_latencies.push(SwitchAt {
+            recording: recording.to_string(),
+            frame: switch.frame,
+            to: switch.to,
+            latency_ms,
+        });
     }
     for (t, (&i, &a)) in intention.iter().zip(attended).enumerate() {
         if visible(t, i) {

@@ -410,9 +410,31 @@ pub struct FollowStats {
     pub switches: usize,
     pub followed: usize,
     pub latencies_ms: Vec<f64>,
+    /// Every glance the attention followed, and every deliberate switch with its latency, named
+    /// by recording and frame, so that a table's worst case can be replayed.
+    pub false_switch_glances: Vec<GlanceAt>,
+    pub switch_latencies: Vec<SwitchAt>,
     /// Frames whose intended vessel was visible, and of those, the frames attending it.
     pub frames_with_intention: usize,
     pub frames_on_intention: usize,
+}
+
+/// A glance the attention followed: recording (`sweep/rN`), its first frame and the glanced vessel.
+#[derive(Debug, Clone, Serialize)]
+pub struct GlanceAt {
+    pub recording: String,
+    pub frame: usize,
+    pub frames: usize,
+    pub glanced: u8,
+}
+
+/// A deliberate switch: recording, frame, new vessel and latency (`None`: missed).
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchAt {
+    pub recording: String,
+    pub frame: usize,
+    pub to: u8,
+    pub latency_ms: Option<f64>,
 }
 
 /// Which attention the statistics are of.
@@ -465,6 +487,55 @@ fn median(values: &[f64]) -> Option<f64> {
     } else {
         sorted[mid]
     })
+}
+
+/// Followed glances named in `estimator.md` per source (raw gaze follows nearly all of them).
+const LISTED_GLANCES: usize = 6;
+
+/// The slowest (or missed) switch and the glances followed, as one markdown line.
+fn where_md(stats: &FollowStats) -> String {
+    let slowest = stats
+        .switch_latencies
+        .iter()
+        .max_by(|a, b| {
+            let key = |s: &SwitchAt| s.latency_ms.unwrap_or(f64::INFINITY);
+            key(a).total_cmp(&key(b))
+        })
+        .map_or_else(
+            || "no switches".to_string(),
+            |s| match s.latency_ms {
+                Some(ms) => format!(
+                    "slowest switch {} frame {} to vessel {} ({ms:.0} ms)",
+                    s.recording, s.frame, s.to
+                ),
+                None => format!(
+                    "switch {} frame {} to vessel {} missed",
+                    s.recording, s.frame, s.to
+                ),
+            },
+        );
+    let mut glances: Vec<String> = stats
+        .false_switch_glances
+        .iter()
+        .take(LISTED_GLANCES)
+        .map(|g| {
+            format!(
+                "{} frame {} (vessel {}, {} frames)",
+                g.recording, g.frame, g.glanced, g.frames
+            )
+        })
+        .collect();
+    if stats.false_switch_glances.len() > LISTED_GLANCES {
+        glances.push(format!(
+            "{} more",
+            stats.false_switch_glances.len() - LISTED_GLANCES
+        ));
+    }
+    if glances.is_empty() {
+        format!("{slowest}; no glance followed")
+    } else {
+        format!("{slowest}; glances followed: {}", glances.join(", "))
+    }
 }
 
 /// Writes `estimator.json` and `estimator.md`; returns the markdown.
@@ -539,6 +610,10 @@ pub fn write_estimator(
                 .map_or_else(|| "n/a".into(), |m| format!("{m:.0}")),
             pct(s.on_intention_fraction),
         );
+    }
+    md += "\nWhere (recording and first frame; every switch and every followed glance are in `estimator.json`):\n\n";
+    for s in &sources {
+        let _ = writeln!(md, "- {}: {}", s.label, where_md(s.stats));
     }
     let _ = writeln!(md, "\nCommand: `{}`", run.command);
     write_file(&out.join("estimator.md"), &md)?;
