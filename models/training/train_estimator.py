@@ -298,10 +298,6 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch and ONNX Runtime threads")
     parser.add_argument("--evaluate", type=Path,
                         help="only run the held-out closed loop of these weights (a runs/*.pt), no training")
-    parser.add_argument("--export-weights", type=Path,
-                        help="no training: export these weights (a runs/*.pt of an earlier run) with this "
-                             "module's graph, after their held-out closed loop (for a change to the graph's "
-                             "fixed, unlearned part)")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -315,16 +311,11 @@ def main() -> None:
     volunteers = len(data.read_index(args.sim)["volunteers"])
     held = data.holdout_volunteers(volunteers)
     val_recs = recordings.load_recordings(args.sim, set(held), args.val_recordings_per_sweep)
-    if args.evaluate or args.export_weights:
-        weights_path = args.evaluate or args.export_weights
+    if args.evaluate:
         est = estimator.lite()
-        est.load_state_dict(torch.load(weights_path, weights_only=True))
+        est.load_state_dict(torch.load(args.evaluate, weights_only=True))
         scores = validate(est, seg, val_recs, args.val_every)
-        print(f"{weights_path}: held-out closed loop: {describe(scores)}; {follows(scores)}", flush=True)
-        if args.export_weights:
-            export_estimator(est, args.sim, scores, held, val_recs, args.val_every,
-                             f"weights {weights_path.name} of an earlier run (models/training/RUNS.md), "
-                             f"not retrained, exported with the graph of this commit")
+        print(f"{args.evaluate}: held-out closed loop: {describe(scores)}; {follows(scores)}", flush=True)
         return
     train_recs = recordings.load_recordings(args.sim, set(range(volunteers)) - set(held), args.recordings_per_sweep)
     for rec in train_recs:

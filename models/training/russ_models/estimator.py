@@ -8,7 +8,7 @@ The estimator is a learned choice between three attention hypotheses, each a sma
 that turns one map into a pseudo-attention-like blob:
 - *followed*: the vessel the system follows now, from the newest masks (the max of the newest
   `MASK_FRAMES`, so one missed mask does not drop it); where those masks hold several vessels,
-  the one the recent gaze is on;
+  the one the gaze of the newest `HELD_FRAMES` is on;
 - *looked at*: where the gaze is now, from a learned temporal weighting of the newest
   `RECENT_FRAMES` gaze heatmaps (blinks and dropouts leave zero frames, which the weighting
   bridges);
