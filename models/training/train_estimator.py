@@ -380,26 +380,19 @@ def main() -> None:
              f"Dice {best['dice']:.3f}); seed {args.seed}, {train_minutes:.1f} min on {args.threads} CPU threads "
              f"(with loading and selection); {len(train_recs)} recordings of volunteers 0-{held[0] - 1}, "
              f"{len(pairs)} windows (every {args.stride} frames, every frame at switches and glances, drawn "
-             f"{args.event_weight:g}x as often), mask histories {', '.join(f'{k} {v:g}' for k, v in KINDS.items())}")
+             f"{args.event_weight:g}x as often), mask histories {', '.join(f'{k} {v:g}' for k, v in KINDS.items())}; "
+             f"validation_dice: held-out volunteers {held}, {len(val_recs)} recordings run closed loop "
+             f"(fed-back masks), 1 in {args.val_every} frames with the intended vessel in view; "
+             f"on the same frames the segmenter with: {describe(scores)}; learned: {follows(scores)}")
+    hist = (1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
     RUNS.mkdir(exist_ok=True)
     torch.save(est.state_dict(), RUNS / "estimator-lite.pt")
-    export_estimator(est, args.sim, scores, held, val_recs, args.val_every, notes)
-
-
-def export_estimator(est, sim: Path, scores: dict[str, float], held: list[int], val_recs, val_every: int,
-                     notes: str) -> None:
-    """Exports `est` to ONNX with its fixture and manifest entry; `notes` say how it was made, the
-    held-out closed loop's `scores` are appended and are its validation Dice."""
-    notes += (f"; validation_dice: held-out volunteers {held}, {len(val_recs)} recordings run closed loop "
-              f"(fed-back masks), 1 in {val_every} frames with the intended vessel in view; "
-              f"on the same frames the segmenter with: {describe(scores)}; learned: {follows(scores)}")
-    hist = (1, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
     entry = Entry(
         name="estimator-lite",
         role="estimator",
         variant="lite",
         trained=True,
-        training_data=f"russ dataset sim {sim.name} (seed {data.read_index(sim)['seed']}), gaze recordings",
+        training_data=f"russ dataset sim {args.sim.name} (seed {data.read_index(args.sim)['seed']}), gaze recordings",
         notes=notes,
         inputs=[Tensor("gaze_history", hist), Tensor("mask_history", hist)],
         outputs=[Tensor("attention", (1, 1, HISTORY_SIZE, HISTORY_SIZE))],
