@@ -474,6 +474,61 @@ fn eval_estimator_scores_the_same_frames_after_a_contact_phase_and_says_it_had_o
     );
 }
 
+/// `--drift-correction` picks how the replay takes the calibration offset off the gaze, and
+/// the report says which; an unknown mode is refused by name.
+#[test]
+fn eval_estimator_says_which_drift_correction_it_replayed() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = short_gaze_dataset(dir.path(), "1", "7");
+    let data_s = data.as_str();
+    let manifest = manifest();
+    let manifest_s = manifest.to_str().unwrap();
+    for (mode, said) in [
+        ("online", "on (a vessel map every"),
+        (
+            "known",
+            "known (each recording's gaze moved by its operator's true",
+        ),
+        ("off", "off"),
+    ] {
+        let json = eval_estimator(
+            data_s,
+            manifest_s,
+            &dir.path().join(mode),
+            &["--drift-correction", mode],
+        );
+        let replayed = json["run"]["sim"]["drift_correction"].as_str().unwrap();
+        assert!(replayed.starts_with(said), "{mode}: {replayed}");
+        let learned = json["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["source"] == "learned")
+            .unwrap_or_else(|| panic!("{mode}: no learned source in {json}"));
+        assert!(
+            learned["frames_with_intention"].as_u64().unwrap() > 0,
+            "{mode}: {learned}"
+        );
+    }
+    let err = refusal(
+        &[
+            "eval",
+            "estimator",
+            "--data",
+            data_s,
+            "--drift-correction",
+            "oracle",
+        ],
+        manifest_s,
+        &dir.path().join("bad"),
+    );
+    assert!(
+        err.contains("'oracle' for '--drift-correction")
+            && err.contains("possible values: online, known, off"),
+        "{err}"
+    );
+}
+
 /// What models/README.md's tables claim of the shipped estimator-lite, on a held-out volunteer
 /// of a dataset generated here (seed 2031, never trained on): with its attention the segmenter
 /// scores a higher Dice than with the raw gaze heatmap, and it follows fewer glances.

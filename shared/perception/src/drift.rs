@@ -211,6 +211,15 @@ impl GazeDriftCorrector {
         self.counters
     }
 
+    /// Stops learning and moves every later window by minus `offset_px` (heatmap px,
+    /// `[x, y]`): the correction that knows the tracker's offset. An evaluation runs it to
+    /// tell the online correction's error from the estimator's; live, nothing knows the offset.
+    pub fn fix_offset(&mut self, offset_px: [f32; 2]) {
+        self.params.enabled = false;
+        self.pending.clear();
+        self.offset = offset_px;
+    }
+
     /// Takes the raw heatmap of frame `seq` (`heatmap_side^2`) and remembers it when it is a
     /// fixation.
     pub fn observe_gaze(&mut self, seq: u64, heatmap: &[f32]) -> Result<(), DriftError> {
@@ -818,6 +827,39 @@ mod tests {
         assert_eq!(c.offset_px(), [0.0, 0.0]);
         assert_eq!(c.counters(), DriftCounters::default());
         assert!(distance(seen, [looked[0] + 3.0, looked[1] + 2.0]) < 1.0);
+    }
+
+    #[test]
+    fn a_fixed_offset_replaces_the_learned_one_and_no_later_map_changes_it() {
+        let params = DriftCorrectionParams::default();
+        let (mut c, _, _) = scan(&params, [3.0, 2.0], 600, true);
+        assert!(distance(c.offset_px(), [3.0, 2.0]) < 0.6);
+        let learned = c.counters();
+        c.fix_offset([-1.0, 4.0]);
+        // Fixations on a vessel that votes for an offset of zero, with maps due every frame.
+        let map = vessels(&[[20.0, 18.0]], 3.0);
+        let n = HEATMAP * HEATMAP;
+        for seq in 600..700u64 {
+            c.observe_gaze(seq, &gaze([10.0, 9.0])).unwrap();
+            c.observe_vessels(seq, &map).unwrap();
+            assert!(
+                !c.lacks_map_for(seq + 100, 1),
+                "a fixed offset waits for no map"
+            );
+            let mut window = gaze([10.0, 9.0]);
+            c.correct_frames(seq, &mut window).unwrap();
+            let moved = centroid(&window[..n], HEATMAP).unwrap();
+            assert!(
+                distance(moved, [11.0, 5.0]) < 0.05,
+                "frame {seq}: {moved:?}"
+            );
+        }
+        assert_eq!(c.offset_px(), [-1.0, 4.0]);
+        assert_eq!(
+            c.counters(),
+            learned,
+            "nothing voted after the offset was fixed"
+        );
     }
 
     #[test]

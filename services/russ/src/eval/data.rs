@@ -73,6 +73,9 @@ pub struct GazeRecordings {
     pub target: Array2<u8>,
     /// `[R, N, S, S]` raw gaze heatmap per frame, value * 255.
     pub heatmaps: Array4<u8>,
+    /// The calibration offset of each recording's operator, `[x, y]` mm of the image: what a
+    /// perfect drift correction takes off (`--drift-correction known`).
+    pub calibration_offset_mm: Vec<[f64; 2]>,
 }
 
 /// One sweep, loaded: frames at full size, vessel masks at the segmenter's size.
@@ -264,12 +267,14 @@ impl SimIndex {
                 entry.extra_files.get("gaze_heatmaps"),
             ) {
                 (Some(i), Some(t), Some(hm)) => {
+                    let intention: Array2<u8> = read_npy(&path(i))?;
+                    let r = intention.shape()[0];
                     let gaze = GazeRecordings {
-                        intention: read_npy(&path(i))?,
+                        intention,
                         target: read_npy(&path(t))?,
                         heatmaps: read_npy(&path(hm))?,
+                        calibration_offset_mm: self.recorded_offsets_mm(entry, r)?,
                     };
-                    let r = gaze.intention.shape()[0];
                     let hs = gaze.heatmaps.shape();
                     if gaze.intention.shape() != [r, n]
                         || gaze.target.shape() != [r, n]
@@ -293,6 +298,47 @@ impl SimIndex {
                 _ => None,
             },
         )
+    }
+
+    /// The calibration offset of each of the `r` stored recordings of a sweep: its habits'
+    /// when drawn from a population, else the dataset's operator's.
+    fn recorded_offsets_mm(
+        &self,
+        entry: &russ_sim::dataset::SweepRecord,
+        r: usize,
+    ) -> Result<Vec<[f64; 2]>, EvalError> {
+        let failed = |reason: String| EvalError::Dataset {
+            path: self.root.join("index.json"),
+            reason,
+        };
+        let Some(gaze) = &self.gaze else {
+            return Err(failed(format!(
+                "v{:03}/s{:02} has gaze files but the index has no `gaze` object",
+                entry.volunteer, entry.sweep
+            )));
+        };
+        (0..r)
+            .map(|k| {
+                gaze.recordings
+                    .iter()
+                    .find(|s| {
+                        s.volunteer == entry.volunteer && s.sweep == entry.sweep && s.recording == k
+                    })
+                    .map(|s| {
+                        s.habits
+                            .as_ref()
+                            .map_or(gaze.operator.calibration_offset_mm, |h| {
+                                h.calibration_offset_mm
+                            })
+                    })
+                    .ok_or_else(|| {
+                        failed(format!(
+                            "`gaze.recordings` lists no recording {k} of v{:03}/s{:02}",
+                            entry.volunteer, entry.sweep
+                        ))
+                    })
+            })
+            .collect()
     }
 
     /// The gaze recordings of a sweep as `operator` would have made them: the recorder of
@@ -385,6 +431,7 @@ impl SimIndex {
             intention: Array2::from_shape_vec((r, n), made.intention).map_err(shaped)?,
             target: Array2::from_shape_vec((r, n), made.target).map_err(shaped)?,
             heatmaps: Array4::from_shape_vec((r, n, s, s), made.heatmaps).map_err(shaped)?,
+            calibration_offset_mm: vec![operator.calibration_offset_mm; r],
         })
     }
 }

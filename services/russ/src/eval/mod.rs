@@ -12,7 +12,9 @@ pub mod switches;
 
 use clap::{Args, Subcommand};
 use data::{SimIndex, SimSweep, VesselClass, default_holdout, load_real_validation};
-use pipeline::{Models, PseudoHeatmaps, Replay, recording_order, sample_seed, segment_real};
+use pipeline::{
+    DriftMode, Models, PseudoHeatmaps, Replay, recording_order, sample_seed, segment_real,
+};
 use report::{
     Column, DiceTable, FollowStats, GlanceAt, RealInfo, Row, RunInfo, SimInfo, SimSampleAt, Source,
     SwitchAt,
@@ -118,6 +120,12 @@ pub struct CommonArgs {
     /// recording from its start, scored. 0: a cold start.
     #[arg(long, default_value_t = 0.0)]
     pub contact_s: f64,
+    /// How the replay takes the tracker's calibration offset off the gaze: `online` as the
+    /// history does live (`[history.drift_correction]` of the config), `known` with each
+    /// recording operator's true offset (a correction without error: what is left is the
+    /// estimator's), `off` not at all.
+    #[arg(long, value_enum, default_value_t = DriftMode::Online)]
+    pub drift_correction: DriftMode,
 }
 
 impl CommonArgs {
@@ -273,7 +281,7 @@ fn sim_info(
     common: &CommonArgs,
 ) -> SimInfo {
     SimInfo {
-        drift_correction: models.drift_description(),
+        drift_correction: models.drift_description(common.drift_correction),
         contact_s: common.contact_s,
         operator_profile: common
             .operator_profile
@@ -391,7 +399,12 @@ fn eval_sim_seg(
     let mut union = vec![0u8; n];
     let mut learned = models.learned_estimator()?;
     let mut heuristic = models.heuristic_estimator()?;
-    let mut replay = Replay::new(models, args.attention_lag_frames, contact_s)?;
+    let mut replay = Replay::new(
+        models,
+        args.attention_lag_frames,
+        contact_s,
+        args.common.drift_correction,
+    )?;
     let started = Instant::now();
     for (volunteer, sweep_index) in held_out.sweeps {
         let sweep = index.load(volunteer, sweep_index, side, operator.as_ref())?;
@@ -601,7 +614,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
     let mut pair: Option<SegmenterPair> = None;
     let mut learned = models.learned_estimator()?;
     let mut heuristic = models.heuristic_estimator()?;
-    let mut replay = Replay::new(&models, 0, contact_s)?;
+    let mut replay = Replay::new(&models, 0, contact_s, args.common.drift_correction)?;
     let mut heatmap = vec![0.0f32; side * side];
     let mut scratch = Vec::new();
     let mut stats: BTreeMap<Source, FollowStats> = BTreeMap::new();

@@ -27,6 +27,19 @@ const TRAINING_PSEUDO_POINTS: usize = 50;
 /// evaluation does not read.
 const REAL_NOMINAL_SPACING_MM: [f32; 2] = [0.3, 0.3];
 
+/// How the replay takes the tracker's calibration offset off the gaze (`--drift-correction`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DriftMode {
+    /// Learned from fixations and vessel maps, as the history does live
+    /// (`[history.drift_correction]`).
+    Online,
+    /// Each recording's gaze moved by its operator's true offset: a correction without error,
+    /// so that what is left is the estimator's.
+    Known,
+    /// Not corrected.
+    Off,
+}
+
 /// Name, trained flag and validation Dice of a model, for the reports.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct ModelInfo {
@@ -159,12 +172,19 @@ impl Models {
         )?)
     }
 
-    /// The drift correction as the replay runs it, for the reports.
-    pub fn drift_description(&self) -> String {
+    /// The drift correction as the replay runs it in `mode`, for the reports.
+    pub fn drift_description(&self, mode: DriftMode) -> String {
         let d = &self.config.history.drift_correction;
         let every = self.config.models.vessel_map_every_frames;
-        if !d.enabled || every == 0 {
-            return "off".into();
+        match mode {
+            DriftMode::Known => {
+                return "known (each recording's gaze moved by its operator's true calibration \
+                        offset)"
+                    .into();
+            }
+            DriftMode::Off => return "off".into(),
+            DriftMode::Online if !d.enabled || every == 0 => return "off".into(),
+            DriftMode::Online => {}
         }
         format!(
             "on (a vessel map every {every} frame(s), in force {} frame(s) after its frame, {} \
@@ -328,6 +348,7 @@ pub struct Replay {
     history_side: usize,
     /// Seconds of contact phase replayed before each recording.
     contact_s: f64,
+    drift_mode: DriftMode,
 }
 
 impl Replay {
@@ -335,6 +356,7 @@ impl Replay {
         models: &Models,
         attention_lag_frames: usize,
         contact_s: f64,
+        drift_mode: DriftMode,
     ) -> Result<Self, EvalError> {
         let assembler = models.window_assembler()?;
         let s = models.estimator_sizes;
@@ -355,6 +377,7 @@ impl Replay {
             mask: vec![0; models.seg_side * models.seg_side],
             history_side: s.side,
             contact_s,
+            drift_mode,
         })
     }
 
@@ -372,6 +395,14 @@ impl Replay {
     ) -> Result<(), EvalError> {
         self.assembler.clone_from(&self.empty);
         self.drift.clone_from(&self.empty_drift);
+        match self.drift_mode {
+            DriftMode::Online => {}
+            DriftMode::Known => {
+                self.drift
+                    .fix_offset(known_offset_px(sweep, r, spacing_mm, self.history_side)?)
+            }
+            DriftMode::Off => self.drift.fix_offset([0.0; 2]),
+        }
         let contact_frames = sweep.frames_within(self.contact_s);
         for (seq, t, scored) in replay_frames(contact_frames, sweep.len()) {
             gaze_heatmap(
@@ -404,13 +435,41 @@ impl Replay {
             if scored {
                 on_frame(t, attention, &self.mask);
             }
-            if vessel_map_due(seq, self.vessel_map_every_frames) {
+            if self.drift_mode == DriftMode::Online
+                && vessel_map_due(seq, self.vessel_map_every_frames)
+            {
                 segmenter.segment(frame, spacing_mm, None, &mut self.vessel_map)?;
                 self.drift.observe_vessels(seq, &self.vessel_map)?;
             }
         }
         Ok(())
     }
+}
+
+/// Recording `r`'s calibration offset in px of the history's `side` px heatmaps, which span the
+/// frame as the recorder's do: mm over the frame's spacing (`[lateral, axial]` mm per px) is
+/// frame px, scaled by `side` over the frame's width and height.
+fn known_offset_px(
+    sweep: &SimSweep,
+    r: usize,
+    spacing_mm: [f32; 2],
+    side: usize,
+) -> Result<[f32; 2], EvalError> {
+    let offset_mm = sweep
+        .gaze
+        .as_ref()
+        .and_then(|g| g.calibration_offset_mm.get(r))
+        .ok_or_else(|| {
+            EvalError::Args(format!(
+                "--drift-correction known: v{:03}/s{:02} has no recording {r}",
+                sweep.volunteer, sweep.sweep
+            ))
+        })?;
+    let [h, w] = [sweep.frames.shape()[1], sweep.frames.shape()[2]];
+    Ok([
+        (offset_mm[0] / f64::from(spacing_mm[0]) * side as f64 / w as f64) as f32,
+        (offset_mm[1] / f64::from(spacing_mm[1]) * side as f64 / h as f64) as f32,
+    ])
 }
 
 /// The frames a replay of a recording of `n` frames shows, in order, as `(seq, t, scored)`:
@@ -469,6 +528,38 @@ mod tests {
         let mut all = recording_order(10);
         all.sort();
         assert_eq!(all, (0..10).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_known_offset_is_the_operators_millimetres_in_pixels_of_the_history() {
+        use super::super::data::GazeRecordings;
+        use ndarray::{Array1, Array2, Array3, Array4};
+        // 38 x 40 mm imaged on 256 x 200 px, a 64 px history.
+        let sweep = SimSweep {
+            volunteer: 6,
+            sweep: 0,
+            frames: Array3::zeros((1, 200, 256)),
+            masks: Array4::zeros((1, 1, 8, 8)),
+            vessel_ids: vec![1],
+            times_s: Array1::zeros(1),
+            gaze: Some(GazeRecordings {
+                intention: Array2::zeros((2, 1)),
+                target: Array2::zeros((2, 1)),
+                heatmaps: Array4::zeros((2, 1, 64, 64)),
+                calibration_offset_mm: vec![[1.2, -0.8], [0.0, 2.5]],
+            }),
+        };
+        let spacing = [38.0 / 256.0, 40.0 / 200.0];
+        let got = known_offset_px(&sweep, 0, spacing, 64).unwrap();
+        let want = [1.2 / 38.0 * 64.0, -0.8 / 40.0 * 64.0];
+        assert!(
+            (got[0] - want[0]).abs() < 1e-4 && (got[1] - want[1]).abs() < 1e-4,
+            "{got:?} != {want:?}"
+        );
+        let got = known_offset_px(&sweep, 1, spacing, 64).unwrap();
+        assert!(got[0] == 0.0 && (got[1] - 4.0).abs() < 1e-4, "{got:?}");
+        let e = known_offset_px(&sweep, 2, spacing, 64).unwrap_err();
+        assert!(e.to_string().contains("no recording 2"), "{e}");
     }
 
     #[test]
