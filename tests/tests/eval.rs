@@ -290,6 +290,40 @@ fn eval_seg_and_estimator_write_their_tables() {
         md.contains("false switches / glances") && md.contains("learned estimator"),
         "{md}"
     );
+
+    // estimator_frames.csv holds the frames each source's agreement was counted from.
+    let csv = std::fs::read_to_string(out.join("estimator_frames.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(
+        header,
+        [
+            "recording",
+            "frame",
+            "intended",
+            "intended_visible",
+            "looked_at",
+            "raw_gaze",
+            "heuristic",
+            "learned"
+        ]
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let recordings = est["run"]["sim"]["recordings"].as_array().unwrap();
+    for r in recordings {
+        assert!(rows.iter().any(|row| row[0] == r), "no frame of {r}");
+    }
+    for s in sources {
+        let column = header.iter().position(|&h| h == s["source"]).unwrap();
+        let counted = rows.iter().filter(|row| row[3] == "1");
+        let on = counted.clone().filter(|row| row[column] == row[2]).count();
+        assert_eq!(
+            counted.count() as u64,
+            s["frames_with_intention"].as_u64().unwrap(),
+            "{s}"
+        );
+        assert_eq!(on as u64, s["frames_on_intention"].as_u64().unwrap(), "{s}");
+    }
 }
 
 #[test]

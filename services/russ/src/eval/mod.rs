@@ -16,8 +16,8 @@ use pipeline::{
     DriftMode, Models, PseudoHeatmaps, Replay, recording_order, sample_seed, segment_real,
 };
 use report::{
-    Column, DiceTable, FollowStats, GlanceAt, RealInfo, Row, RunInfo, SimInfo, SimSampleAt, Source,
-    SwitchAt,
+    Column, DiceTable, FollowStats, FrameTrace, GlanceAt, RealInfo, Row, RunInfo, SimInfo,
+    SimSampleAt, Source, SwitchAt,
 };
 use russ_infer::Variant;
 use russ_perception::SegmenterMode;
@@ -618,6 +618,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
     let mut heatmap = vec![0.0f32; side * side];
     let mut scratch = Vec::new();
     let mut stats: BTreeMap<Source, FollowStats> = BTreeMap::new();
+    let mut frames = FrameTrace::default();
     let started = Instant::now();
     for (volunteer, sweep_index) in held_out.sweeps {
         let sweep = index.load(volunteer, sweep_index, side, operator.as_ref())?;
@@ -672,6 +673,8 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
                     seq,
                 );
             }
+            let visible = |t: usize, id: u8| sweep.visible_mask(t, id).is_some();
+            frames.add_recording(&recording, &intention, visible, &looked_at, &attended);
             eprintln!(
                 "eval estimator: {name} recording {r}: {} frames, {:.0} s elapsed",
                 sweep.len(),
@@ -680,7 +683,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
         }
     }
     run.sim = Some(info);
-    let md = report::write_estimator(&args.common.out, &run, &stats)?;
+    let md = report::write_estimator(&args.common.out, &run, &stats, &frames)?;
     print!("{md}");
     Ok(())
 }

@@ -437,6 +437,58 @@ pub struct SwitchAt {
     pub latency_ms: Option<f64>,
 }
 
+/// `estimator_frames.csv`: every replayed frame with the vessels that the statistics were
+/// counted from, one line per recording and frame: `recording,frame,intended,intended_visible,
+/// looked_at,raw_gaze,heuristic,learned` (vessel ids, 0 for none; `intended_visible` 1 where
+/// the frame counts towards the frames on the intended vessel).
+pub struct FrameTrace {
+    csv: String,
+}
+
+/// The header alone.
+impl Default for FrameTrace {
+    fn default() -> Self {
+        let mut csv = String::from("recording,frame,intended,intended_visible,looked_at");
+        for source in Source::ALL {
+            csv += ",";
+            csv += source.key();
+        }
+        csv += "\n";
+        FrameTrace { csv }
+    }
+}
+
+impl FrameTrace {
+    /// Adds the frames of `recording`: per frame the intended vessel (and whether it is
+    /// visible), the one looked at and each source's attended vessel (0 where `attended` has
+    /// no such source or frame).
+    pub fn add_recording(
+        &mut self,
+        recording: &str,
+        intention: &[u8],
+        visible: impl Fn(usize, u8) -> bool,
+        looked_at: &[u8],
+        attended: &BTreeMap<Source, Vec<u8>>,
+    ) {
+        for (t, (&i, &l)) in intention.iter().zip(looked_at).enumerate() {
+            let _ = write!(
+                self.csv,
+                "{recording},{t},{i},{},{l}",
+                u8::from(visible(t, i))
+            );
+            for source in Source::ALL {
+                let a = attended
+                    .get(&source)
+                    .and_then(|seq| seq.get(t))
+                    .copied()
+                    .unwrap_or(0);
+                let _ = write!(self.csv, ",{a}");
+            }
+            self.csv += "\n";
+        }
+    }
+}
+
 /// Which attention the statistics are of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -448,6 +500,15 @@ pub enum Source {
 
 impl Source {
     pub const ALL: [Source; 3] = [Source::RawGaze, Source::Heuristic, Source::Learned];
+
+    /// The name in `estimator.json` and `estimator_frames.csv`.
+    fn key(self) -> &'static str {
+        match self {
+            Source::RawGaze => "raw_gaze",
+            Source::Heuristic => "heuristic",
+            Source::Learned => "learned",
+        }
+    }
 
     fn label(self) -> &'static str {
         match self {
@@ -543,7 +604,9 @@ pub fn write_estimator(
     out: &Path,
     run: &RunInfo,
     stats: &BTreeMap<Source, FollowStats>,
+    frames: &FrameTrace,
 ) -> Result<String, EvalError> {
+    write_file(&out.join("estimator_frames.csv"), &frames.csv)?;
     let empty = FollowStats::default();
     let sources: Vec<SourceJson> = Source::ALL
         .iter()
@@ -611,7 +674,8 @@ pub fn write_estimator(
             pct(s.on_intention_fraction),
         );
     }
-    md += "\nWhere (recording and first frame; every switch and every followed glance are in `estimator.json`):\n\n";
+    md += "\nWhere (recording and first frame; every switch and every followed glance are in \
+           `estimator.json`, every frame's attended vessels in `estimator_frames.csv`):\n\n";
     for s in &sources {
         let _ = writeln!(md, "- {}: {}", s.label, where_md(s.stats));
     }
