@@ -305,7 +305,11 @@ fn eval_seg_and_estimator_write_their_tables() {
             "looked_at",
             "raw_gaze",
             "heuristic",
-            "learned"
+            "learned",
+            "drift_x_px",
+            "drift_y_px",
+            "true_x_px",
+            "true_y_px"
         ]
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
@@ -543,6 +547,44 @@ fn eval_estimator_says_which_drift_correction_it_replayed() {
             learned["frames_with_intention"].as_u64().unwrap() > 0,
             "{mode}: {learned}"
         );
+        // Every frame's correction in force against the operator's offset: the default
+        // operator's 1.2, -0.8 mm over a 38 x 40 mm image, 64 px history.
+        let csv =
+            std::fs::read_to_string(dir.path().join(mode).join("estimator_frames.csv")).unwrap();
+        let truth = [1.2 / 38.0 * 64.0, -0.8 / 40.0 * 64.0];
+        let mut corrected = 0;
+        for line in csv.lines().skip(1) {
+            let v: Vec<f64> = line
+                .split(',')
+                .rev()
+                .take(4)
+                .map(|x| x.parse().unwrap())
+                .collect();
+            let (drift, true_px) = ([v[3], v[2]], [v[1], v[0]]);
+            for k in 0..2 {
+                assert!((true_px[k] - truth[k]).abs() < 2e-3, "{mode}: {line}");
+            }
+            match mode {
+                "known" => assert_eq!(drift, true_px, "{mode}: {line}"),
+                "off" => assert_eq!(drift, [0.0, 0.0], "{mode}: {line}"),
+                _ => {}
+            }
+            corrected += usize::from(drift != [0.0, 0.0]);
+        }
+        let error = &json["drift_correction_error"];
+        assert_eq!(
+            error["corrected_frames"].as_u64(),
+            Some(corrected as u64),
+            "{error}"
+        );
+        assert_eq!(
+            error["frames"].as_u64(),
+            Some(csv.lines().count() as u64 - 1),
+            "{error}"
+        );
+        if mode == "known" {
+            assert!(error["error_median_px"].as_f64().unwrap() < 1e-3, "{error}");
+        }
     }
     let err = refusal(
         &[

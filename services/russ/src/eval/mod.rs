@@ -16,8 +16,8 @@ use pipeline::{
     DriftMode, Models, PseudoHeatmaps, Replay, recording_order, sample_seed, segment_real,
 };
 use report::{
-    Column, DiceTable, FollowStats, FrameTrace, GlanceAt, RealInfo, Row, RunInfo, SimInfo,
-    SimSampleAt, Source, SwitchAt,
+    Column, DiceTable, FollowStats, FrameTrace, GlanceAt, RealInfo, RecordingFrames, Row, RunInfo,
+    SimInfo, SimSampleAt, Source, SwitchAt,
 };
 use russ_infer::Variant;
 use russ_perception::SegmenterMode;
@@ -645,6 +645,7 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
                 pipeline::gaze_heatmap(&sweep, r, t, side, &mut scratch, &mut heatmap)?;
                 raw.push(attended_in(&sweep, t, &heatmap));
             }
+            let mut drift_px = Vec::new();
             for (source, estimator) in [
                 (Source::Learned, &mut learned),
                 (Source::Heuristic, &mut heuristic),
@@ -660,6 +661,9 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
                         seq.push(attended_in(&sweep, t, attention));
                     },
                 )?;
+                if source == Source::Learned {
+                    drift_px = replay.offsets_px().to_vec();
+                }
             }
             let intention: Vec<u8> = gaze.intention.row(r).to_vec();
             let looked_at: Vec<u8> = gaze.target.row(r).to_vec();
@@ -673,8 +677,25 @@ fn run_estimator(args: &EstimatorArgs, command: String) -> Result<(), EvalError>
                     seq,
                 );
             }
-            let visible = |t: usize, id: u8| sweep.visible_mask(t, id).is_some();
-            frames.add_recording(&recording, &intention, visible, &looked_at, &attended);
+            let intended_visible: Vec<bool> = intention
+                .iter()
+                .enumerate()
+                .map(|(t, &i)| sweep.visible_mask(t, i).is_some())
+                .collect();
+            frames.add_recording(&RecordingFrames {
+                recording: &recording,
+                intention: &intention,
+                intended_visible: &intended_visible,
+                looked_at: &looked_at,
+                attended: &attended,
+                drift_px: &drift_px,
+                true_px: pipeline::known_offset_px(
+                    &sweep,
+                    r,
+                    spacing,
+                    models.estimator_sizes.side,
+                )?,
+            });
             eprintln!(
                 "eval estimator: {name} recording {r}: {} frames, {:.0} s elapsed",
                 sweep.len(),

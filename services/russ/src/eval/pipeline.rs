@@ -349,6 +349,8 @@ pub struct Replay {
     /// Seconds of contact phase replayed before each recording.
     contact_s: f64,
     drift_mode: DriftMode,
+    /// The correction in force at each scored frame of the last recording, heatmap px.
+    offsets_px: Vec<[f32; 2]>,
 }
 
 impl Replay {
@@ -378,6 +380,7 @@ impl Replay {
             history_side: s.side,
             contact_s,
             drift_mode,
+            offsets_px: Vec::new(),
         })
     }
 
@@ -403,6 +406,8 @@ impl Replay {
             }
             DriftMode::Off => self.drift.fix_offset([0.0; 2]),
         }
+        self.offsets_px.clear();
+        self.offsets_px.resize(sweep.len(), [0.0; 2]);
         let contact_frames = sweep.frames_within(self.contact_s);
         for (seq, t, scored) in replay_frames(contact_frames, sweep.len()) {
             gaze_heatmap(
@@ -433,6 +438,7 @@ impl Replay {
             segmenter.segment(frame, spacing_mm, Some(attention), &mut self.mask)?;
             self.assembler.add_mask(seq, &self.mask)?;
             if scored {
+                self.offsets_px[t] = self.drift.offset_px();
                 on_frame(t, attention, &self.mask);
             }
             if self.drift_mode == DriftMode::Online
@@ -444,12 +450,18 @@ impl Replay {
         }
         Ok(())
     }
+
+    /// The drift correction in force at each frame of the recording last run (heatmap px,
+    /// `[x, y]`; zero where none was).
+    pub fn offsets_px(&self) -> &[[f32; 2]] {
+        &self.offsets_px
+    }
 }
 
 /// Recording `r`'s calibration offset in px of the history's `side` px heatmaps, which span the
 /// frame as the recorder's do: mm over the frame's spacing (`[lateral, axial]` mm per px) is
 /// frame px, scaled by `side` over the frame's width and height.
-fn known_offset_px(
+pub fn known_offset_px(
     sweep: &SimSweep,
     r: usize,
     spacing_mm: [f32; 2],
@@ -461,7 +473,7 @@ fn known_offset_px(
         .and_then(|g| g.calibration_offset_mm.get(r))
         .ok_or_else(|| {
             EvalError::Args(format!(
-                "--drift-correction known: v{:03}/s{:02} has no recording {r}",
+                "v{:03}/s{:02}: no calibration offset of recording {r}",
                 sweep.volunteer, sweep.sweep
             ))
         })?;
@@ -559,7 +571,7 @@ mod tests {
         let got = known_offset_px(&sweep, 1, spacing, 64).unwrap();
         assert!(got[0] == 0.0 && (got[1] - 4.0).abs() < 1e-4, "{got:?}");
         let e = known_offset_px(&sweep, 2, spacing, 64).unwrap_err();
-        assert!(e.to_string().contains("no recording 2"), "{e}");
+        assert!(e.to_string().contains("of recording 2"), "{e}");
     }
 
     #[test]

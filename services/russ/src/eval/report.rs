@@ -439,10 +439,30 @@ pub struct SwitchAt {
 
 /// `estimator_frames.csv`: every replayed frame with the vessels that the statistics were
 /// counted from, one line per recording and frame: `recording,frame,intended,intended_visible,
-/// looked_at,raw_gaze,heuristic,learned` (vessel ids, 0 for none; `intended_visible` 1 where
-/// the frame counts towards the frames on the intended vessel).
+/// looked_at,raw_gaze,heuristic,learned,drift_x_px,drift_y_px,true_x_px,true_y_px` (vessel ids,
+/// 0 for none; `intended_visible` 1 where the frame counts towards the frames on the intended
+/// vessel; the drift correction in force and the operator's true calibration offset, px of the
+/// history's heatmaps). Also gathers how far the correction was from the truth.
 pub struct FrameTrace {
     csv: String,
+    /// `|correction - truth|` of every frame with a correction in force, px.
+    errors_px: Vec<f64>,
+    /// `|truth|` of every frame, px: the error without a correction.
+    true_px: Vec<f64>,
+}
+
+/// One recording's frames for [`FrameTrace::add_recording`], each slice one entry per frame.
+pub struct RecordingFrames<'a> {
+    pub recording: &'a str,
+    pub intention: &'a [u8],
+    pub intended_visible: &'a [bool],
+    pub looked_at: &'a [u8],
+    /// Each source's attended vessel per frame.
+    pub attended: &'a BTreeMap<Source, Vec<u8>>,
+    /// The drift correction in force, `[x, y]` px.
+    pub drift_px: &'a [[f32; 2]],
+    /// The recording's true calibration offset, `[x, y]` px.
+    pub true_px: [f32; 2],
 }
 
 /// The header alone.
@@ -453,39 +473,69 @@ impl Default for FrameTrace {
             csv += ",";
             csv += source.key();
         }
-        csv += "\n";
-        FrameTrace { csv }
+        csv += ",drift_x_px,drift_y_px,true_x_px,true_y_px\n";
+        FrameTrace {
+            csv,
+            errors_px: Vec::new(),
+            true_px: Vec::new(),
+        }
     }
 }
 
 impl FrameTrace {
-    /// Adds the frames of `recording`: per frame the intended vessel (and whether it is
-    /// visible), the one looked at and each source's attended vessel (0 where `attended` has
-    /// no such source or frame).
-    pub fn add_recording(
-        &mut self,
-        recording: &str,
-        intention: &[u8],
-        visible: impl Fn(usize, u8) -> bool,
-        looked_at: &[u8],
-        attended: &BTreeMap<Source, Vec<u8>>,
-    ) {
-        for (t, (&i, &l)) in intention.iter().zip(looked_at).enumerate() {
+    /// Adds the frames of one recording (0 where `attended` has no such source or frame).
+    pub fn add_recording(&mut self, r: &RecordingFrames) {
+        let [tx, ty] = r.true_px;
+        for (t, (&i, &l)) in r.intention.iter().zip(r.looked_at).enumerate() {
+            let visible = r.intended_visible.get(t).copied().unwrap_or(false);
             let _ = write!(
                 self.csv,
-                "{recording},{t},{i},{},{l}",
-                u8::from(visible(t, i))
+                "{},{t},{i},{},{l}",
+                r.recording,
+                u8::from(visible)
             );
             for source in Source::ALL {
-                let a = attended
+                let a = r
+                    .attended
                     .get(&source)
                     .and_then(|seq| seq.get(t))
                     .copied()
                     .unwrap_or(0);
                 let _ = write!(self.csv, ",{a}");
             }
-            self.csv += "\n";
+            let [dx, dy] = r.drift_px.get(t).copied().unwrap_or([0.0; 2]);
+            let _ = writeln!(self.csv, ",{dx:.3},{dy:.3},{tx:.3},{ty:.3}");
+            if [dx, dy] != [0.0; 2] {
+                self.errors_px
+                    .push(f64::from(dx - tx).hypot(f64::from(dy - ty)));
+            }
+            self.true_px.push(f64::from(tx).hypot(f64::from(ty)));
         }
+    }
+
+    fn drift_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "corrected_frames": self.errors_px.len(),
+            "frames": self.true_px.len(),
+            "error_median_px": median(&self.errors_px),
+            "error_p90_px": quantile(&self.errors_px, 0.9),
+            "true_offset_median_px": median(&self.true_px),
+        })
+    }
+
+    fn drift_md(&self) -> String {
+        let px = |v: Option<f64>| v.map_or_else(|| "n/a".into(), |v| format!("{v:.2} px"));
+        format!(
+            "Drift correction against the operators' true calibration offsets (`drift_*` and \
+             `true_*` of `estimator_frames.csv`, the learned estimator's replay): a correction \
+             in force in {} of {} frames, off the truth by {} at the median and {} at the 90th \
+             percentile; uncorrected, the gaze is off by {} at the median.\n",
+            self.errors_px.len(),
+            self.true_px.len(),
+            px(median(&self.errors_px)),
+            px(quantile(&self.errors_px, 0.9)),
+            px(median(&self.true_px)),
+        )
     }
 }
 
@@ -534,6 +584,14 @@ struct SourceJson<'a> {
 
 fn ratio(a: usize, b: usize) -> Option<f64> {
     (b > 0).then(|| a as f64 / b as f64)
+}
+
+/// The `q` quantile of `values` (nearest rank), `None` when empty.
+fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let rank = (q * sorted.len() as f64).ceil() as usize;
+    sorted.get(rank.clamp(1, sorted.len().max(1)) - 1).copied()
 }
 
 fn median(values: &[f64]) -> Option<f64> {
@@ -635,6 +693,7 @@ pub fn write_estimator(
         },
         "run": run,
         "sources": sources,
+        "drift_correction_error": frames.drift_json(),
     });
     let text = serde_json::to_string_pretty(&json).map_err(|e| EvalError::Report(e.to_string()))?;
     write_file(&out.join("estimator.json"), &(text + "\n"))?;
@@ -679,6 +738,8 @@ pub fn write_estimator(
     for s in &sources {
         let _ = writeln!(md, "- {}: {}", s.label, where_md(s.stats));
     }
+    md += "\n";
+    md += &frames.drift_md();
     let _ = writeln!(md, "\nCommand: `{}`", run.command);
     write_file(&out.join("estimator.md"), &md)?;
     Ok(md)
