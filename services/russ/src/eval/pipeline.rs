@@ -177,25 +177,22 @@ impl Models {
         let d = &self.config.history.drift_correction;
         let every = self.config.models.vessel_map_every_frames;
         match mode {
-            DriftMode::Known => {
-                return "known (each recording's gaze moved by its operator's true calibration \
-                        offset)"
-                    .into();
-            }
-            DriftMode::Off => return "off".into(),
-            DriftMode::Online if !d.enabled || every == 0 => return "off".into(),
-            DriftMode::Online => {}
+            DriftMode::Known => "known (each recording's gaze moved by its operator's true \
+                                 calibration offset)"
+                .into(),
+            DriftMode::Off => "off".into(),
+            DriftMode::Online if !d.enabled || every == 0 => "off".into(),
+            DriftMode::Online => format!(
+                "on (a vessel map every {every} frame(s), in force {} frame(s) after its frame, \
+                 {} voting fixation frames before the first correction or {} predicted ones, \
+                 one {} px from the first, offsets up to {} px)",
+                d.map_lag_frames,
+                d.min_fixations,
+                d.confirm_fixations,
+                d.confirm_distance_px,
+                d.max_offset_px
+            ),
         }
-        format!(
-            "on (a vessel map every {every} frame(s), in force {} frame(s) after its frame, {} \
-             voting fixation frames before the first correction or {} predicted ones, one {} px \
-             from the first, offsets up to {} px)",
-            d.map_lag_frames,
-            d.min_fixations,
-            d.confirm_fixations,
-            d.confirm_distance_px,
-            d.max_offset_px
-        )
     }
 
     /// Frames between the vessel maps (`models.vessel_map_every_frames`; 0: none).
