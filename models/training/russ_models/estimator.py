@@ -146,6 +146,8 @@ class IntentionEstimator(nn.Module):
         self.area = (size / 64) ** 2
         # Temporal weights of the "looked at" map, newest last; they start on the newest frames.
         self.recent_logits = nn.Parameter(torch.linspace(-2.0, 0.0, RECENT_FRAMES))
+        # Temporal weights of the "dwelt on" map over the whole history; they start as its mean.
+        self.dwelt_logits = nn.Parameter(torch.zeros(frames))
         self.followed = BlobNet(hidden)
         self.looked_at = BlobNet(hidden)
         self.dwelt_on = BlobNet(hidden)
@@ -198,7 +200,8 @@ class IntentionEstimator(nn.Module):
             / (recent.sum(dim=(2, 3), keepdim=True) + EPS)
         on = torch.clamp(on / ON_FULL, 0.0, 1.0)
         followed = followed * (on * near + (1.0 - on))
-        dwelt = gaze.mean(dim=1, keepdim=True)
+        dwelt_weights = torch.softmax(self.dwelt_logits, dim=0).view(1, self.frames, 1, 1)
+        dwelt = (gaze * dwelt_weights).sum(dim=1, keepdim=True)
         return torch.cat([
             self.followed(followed),
             self.looked_at(normalised(recent)),
