@@ -65,7 +65,7 @@ COMPONENT_REACH_64 = 8
 # proportion, the rest of the masks kept up to a third of their weight there, enough to keep the
 # old vessel segmented beside the new one after a switch (models/training/RUNS.md, run 19).
 ON_FULL = 0.5
-HYPOTHESES = ("followed", "looked at", "dwelt on")
+HYPOTHESES = ("followed", "kept", "looked at", "dwelt on")
 
 
 class BlobNet(nn.Module):
@@ -86,7 +86,7 @@ class BlobNet(nn.Module):
 
 
 class TemporalGate(nn.Module):
-    """[B, F, T] per-frame evidence -> [B, 3] hypothesis weights at the newest frame. Causal
+    """[B, F, T] per-frame evidence -> [B, 4] hypothesis weights at the newest frame. Causal
     dilated 1D convolutions (kernel 3, dilations 1, 2, 4, ..., until the receptive field covers
     T frames), each followed by ReLU with a residual path, then a linear read-out of the newest
     step."""
@@ -177,39 +177,44 @@ class IntentionEstimator(nn.Module):
         agree = overlap / (newest.sum(dim=(2, 3)) + mask_area - overlap + 1.0)
         return torch.stack([*share, valid, present, agree], dim=1)
 
-    def hypotheses(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor) -> torch.Tensor:
-        """[B, 3, H, W]: followed, looked at, dwelt on."""
-        followed = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
-        # Where the followed masks hold more than one vessel (a segmenter that was given two,
-        # or one vessel and the branch that splits off it), the gaze says which one is
-        # followed: the masks' connected part under the core of the recent gaze (a core on no
-        # mask pixel, the gaze beside the vessels: the masks' part near the core), in
-        # proportion to how much of that gaze is on or next to the masks, wholly from
-        # `ON_FULL` on (none during a glance or a blink, which then leave the whole mask).
-        # Without this a mask of two vessels is a fixed point: attention on both makes the
-        # segmenter segment both. A round neighbourhood of the gaze is not enough: it holds a
-        # branch that splits off the followed vessel until the branch is far from it.
+    def under_gaze(self, followed: torch.Tensor, gaze: torch.Tensor) -> torch.Tensor:
+        """[B, 1, H, W] followed masks restricted to the vessel under the gaze map `gaze`.
+
+        Where the followed masks hold more than one vessel (a segmenter that was given two, or
+        one vessel and the branch that splits off it), the gaze says which one is followed: the
+        masks' connected part under the core of the gaze (a core on no mask pixel, the gaze
+        beside the vessels: the masks' part near the core), in proportion to how much of that
+        gaze is on or next to the masks, wholly from `ON_FULL` on (none during a blink, which
+        then leaves the whole mask). Without this a mask of two vessels is a fixed point:
+        attention on both makes the segmenter segment both. A round neighbourhood of the gaze
+        is not enough: it holds a branch that splits off the followed vessel until the branch is
+        far from it."""
         r = self.radii[-1]
         present = (followed > 0).float()
-        core = (normalised(recent) > NEAR_LEVEL).float()
+        core = (normalised(gaze) > NEAR_LEVEL).float()
         seed = present * core
         looked = component(seed, present, self.reach)
         seeded = torch.clamp(seed.sum(dim=(2, 3), keepdim=True) / self.area, 0.0, 1.0)
         near = seeded * looked + (1.0 - seeded) * dilate(core, r)
-        on = (recent * dilate(followed, r)).sum(dim=(2, 3), keepdim=True) \
-            / (recent.sum(dim=(2, 3), keepdim=True) + EPS)
+        on = (gaze * dilate(followed, r)).sum(dim=(2, 3), keepdim=True) \
+            / (gaze.sum(dim=(2, 3), keepdim=True) + EPS)
         on = torch.clamp(on / ON_FULL, 0.0, 1.0)
-        followed = followed * (on * near + (1.0 - on))
+        return followed * (on * near + (1.0 - on))
+
+    def hypotheses(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor) -> torch.Tensor:
+        """[B, 4, H, W]: followed, kept, looked at, dwelt on."""
+        masks = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
         dwelt_weights = torch.softmax(self.dwelt_logits, dim=0).view(1, self.frames, 1, 1)
         dwelt = (gaze * dwelt_weights).sum(dim=1, keepdim=True)
         return torch.cat([
-            self.followed(followed),
+            self.followed(self.under_gaze(masks, recent)),
+            self.followed(self.under_gaze(masks, gaze.mean(dim=1, keepdim=True))),
             self.looked_at(normalised(recent)),
             self.dwelt_on(normalised(dwelt)),
         ], dim=1)
 
     def parts(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The gate's weights [B, 3] and the hypotheses' maps [B, 3, H, W]."""
+        """The gate's weights [B, 4] and the hypotheses' maps [B, 4, H, W]."""
         gaze, masks = gaze_history[:, 0], mask_history[:, 0]
         recent = self.recent(gaze)
         return self.gate(self.evidence(gaze, masks, recent)), self.hypotheses(gaze, masks, recent)
