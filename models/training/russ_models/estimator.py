@@ -151,7 +151,7 @@ class IntentionEstimator(nn.Module):
         self.followed = BlobNet(hidden)
         self.looked_at = BlobNet(hidden)
         self.dwelt_on = BlobNet(hidden)
-        self.gate = TemporalGate(3 * len(self.radii) + 3, frames, width)
+        self.gate = TemporalGate(3 * len(self.radii) + 4 + 3, frames, width)
 
     def recent(self, gaze: torch.Tensor) -> torch.Tensor:
         """[B, T, H, W] gaze -> [B, 1, H, W]: the learned temporal weighting of the newest
@@ -159,9 +159,10 @@ class IntentionEstimator(nn.Module):
         weights = torch.softmax(self.recent_logits, dim=0).view(1, RECENT_FRAMES, 1, 1)
         return (gaze[:, -RECENT_FRAMES:] * weights).sum(dim=1, keepdim=True)
 
-    def evidence(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor) -> torch.Tensor:
-        """[B, T, H, W] gaze and masks, [B, 1, H, W] recent gaze -> [B, F, T] per-frame
-        evidence for the gate."""
+    def evidence(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor,
+                 parts: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """[B, T, H, W] gaze and masks, [B, 1, H, W] recent gaze and the two restricted
+        followed maps -> [B, F, T] per-frame evidence for the gate."""
         mass = gaze.sum(dim=(2, 3))
         share = []
         newest = masks[:, -1:]
@@ -170,6 +171,9 @@ class IntentionEstimator(nn.Module):
             share.append((gaze * dilate(masks, radius)).sum(dim=(2, 3)) / (mass + EPS))
             share.append((gaze * dilate(newest, radius)).sum(dim=(2, 3)) / (mass + EPS))
             share.append((gaze * dilate(core, radius)).sum(dim=(2, 3)) / (mass + EPS))
+        for part in parts:
+            for radius in self.radii[:2]:
+                share.append((gaze * dilate((part > 0.5).float(), radius)).sum(dim=(2, 3)) / (mass + EPS))
         valid = torch.clamp(mass / (VALID_MASS * self.area), 0.0, 1.0)
         mask_area = masks.sum(dim=(2, 3))
         present = torch.clamp(mask_area / (MASK_MASS * self.area), 0.0, 1.0)
@@ -201,14 +205,14 @@ class IntentionEstimator(nn.Module):
         on = torch.clamp(on / ON_FULL, 0.0, 1.0)
         return followed * (on * near + (1.0 - on))
 
-    def hypotheses(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor) -> torch.Tensor:
+    def hypotheses(self, gaze: torch.Tensor, recent: torch.Tensor,
+                   parts: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """[B, 4, H, W]: followed, kept, looked at, dwelt on."""
-        masks = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
         dwelt_weights = torch.softmax(self.dwelt_logits, dim=0).view(1, self.frames, 1, 1)
         dwelt = (gaze * dwelt_weights).sum(dim=1, keepdim=True)
         return torch.cat([
-            self.followed(self.under_gaze(masks, recent)),
-            self.followed(self.under_gaze(masks, gaze.mean(dim=1, keepdim=True))),
+            self.followed(parts[0]),
+            self.followed(parts[1]),
             self.looked_at(normalised(recent)),
             self.dwelt_on(normalised(dwelt)),
         ], dim=1)
@@ -217,7 +221,9 @@ class IntentionEstimator(nn.Module):
         """The gate's weights [B, 4] and the hypotheses' maps [B, 4, H, W]."""
         gaze, masks = gaze_history[:, 0], mask_history[:, 0]
         recent = self.recent(gaze)
-        return self.gate(self.evidence(gaze, masks, recent)), self.hypotheses(gaze, masks, recent)
+        followed = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
+        parts = (self.under_gaze(followed, recent), self.under_gaze(followed, gaze.mean(dim=1, keepdim=True)))
+        return self.gate(self.evidence(gaze, masks, recent, parts)), self.hypotheses(gaze, recent, parts)
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
         w, maps = self.parts(gaze_history, mask_history)
