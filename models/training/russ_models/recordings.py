@@ -33,11 +33,6 @@ GLANCED, PERTURBED = "glanced", "perturbed"
 # a closed loop that has not switched yet, so that after a switch the mask is still on the old
 # vessel while the gaze has been on the new one for longer than a glance lasts.
 LAGGING = "lagging"
-# JOINED is the committed vessel's mask united with the mask of the vessel the gaze was on at each
-# past frame: what a segmenter given attention on both segments, and what the masks hold where a
-# branch splits off the followed vessel. During a glance the newest masks then hold the followed
-# vessel and the glanced one, and only the gaze over the whole window says which is followed.
-JOINED = "joined"
 LAG_FRAMES = 45
 # Largest shift (px at 64x64) and dilation/erosion radius (px at 128x128) of PERTURBED.
 PERTURB_SHIFT_PX = 4
@@ -220,11 +215,6 @@ def window(recording: Recording, t: int, kind: str, rng: np.random.Generator | N
         p = previous - int(rng.integers(1, LAG_FRAMES + 1))
         late = p >= 0
         masks[late] = halve(recording.sweep.masks[p[late], recording.channel(p[late], recording.labels())])
-    elif kind == JOINED:
-        p = previous[have]
-        committed = recording.sweep.masks[p, recording.channel(p, recording.labels())]
-        looked = recording.sweep.masks[p, recording.channel(p, recording.gaze_target)]
-        masks[have] = halve(np.maximum(committed, looked))
     elif kind == PERTURBED:
         if rng is None:
             raise ValueError("perturbed mask histories need an rng")
