@@ -167,8 +167,8 @@ const TEST_PORTS: std::ops::Range<u32> = 20_000..30_000;
 /// A free loopback UDP port (released again; the test binds it a moment later). Taken in turn
 /// from [`TEST_PORTS`], from a start drawn from the process id: a port from the kernel's
 /// ephemeral range could be handed to another test's `bind(0)` between its release here and
-/// its bind in the process under test (seen in CI: "Address already in use"), and a counter
-/// never hands out one port twice in one test process.
+/// its bind in the process under test ("Address already in use"), and a counter never hands
+/// out one port twice in one test process.
 pub fn free_udp_port() -> u16 {
     static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let count = TEST_PORTS.end - TEST_PORTS.start;
