@@ -4,6 +4,7 @@
 
 use super::EvalError;
 use super::pipeline::ModelInfo;
+use crate::report::analysis::percentile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -591,12 +592,11 @@ fn ratio(a: usize, b: usize) -> Option<f64> {
     (b > 0).then(|| a as f64 / b as f64)
 }
 
-/// The `q` quantile of `values` (nearest rank), `None` when empty.
+/// The `q` quantile of `values` (the scan report's [`percentile`]), `None` when empty.
 fn quantile(values: &[f64], q: f64) -> Option<f64> {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
-    let rank = (q * sorted.len() as f64).ceil() as usize;
-    sorted.get(rank.clamp(1, sorted.len().max(1)) - 1).copied()
+    (!sorted.is_empty()).then(|| percentile(&sorted, q))
 }
 
 fn median(values: &[f64]) -> Option<f64> {

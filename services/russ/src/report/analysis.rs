@@ -254,7 +254,8 @@ pub struct Analysis {
     pub series: Series,
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
+/// The `q` quantile of the ascending `sorted` (the nearest of `(n - 1) q`), 0 when empty.
+pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
     }
