@@ -500,7 +500,7 @@ impl Drop for XServer {
 }
 
 /// Every topic the recorder writes in a simulated system.
-pub const RECORDED_TOPICS: [&str; 14] = [
+pub const RECORDED_TOPICS: [&str; 15] = [
     "/frame",
     "/probe",
     "/frame/info",
@@ -509,6 +509,7 @@ pub const RECORDED_TOPICS: [&str; 14] = [
     "/attention",
     "/mask",
     "/mask/result",
+    "/vessel-map",
     "/robot/state",
     "/link/health",
     "/latency",

@@ -14,6 +14,7 @@
 //! | `/attention` | `foxglove.RawImage` (32FC1) | `russ/attention` |
 //! | `/mask` | `foxglove.RawImage` (mono8, vessel 255) | `russ/mask` |
 //! | `/mask/result` | [`MaskRecord`] | the mask's header: target, confidence, gaze, stamps |
+//! | `/vessel-map` | `foxglove.RawImage` (mono8, vessel 255) | `russ/vessel-map`: every vessel of each `models.vessel_map_every_frames`-th frame |
 //! | `/robot/state` | [`RobotStateRecord`] | `russ/robot-state` (every one, 1 kHz) |
 //! | `/link/health` | [`LinkHealthRecord`] | `russ/link-health` |
 //! | `/latency` | [`LatencyRecord`] (one per row) | `russ/latency` |
@@ -272,6 +273,7 @@ pub struct RecorderCounts {
     pub heatmaps: TopicCount,
     pub attention: TopicCount,
     pub masks: TopicCount,
+    pub vessel_maps: TopicCount,
     pub robot_states: TopicCount,
     pub gaze_samples: TopicCount,
     pub link_health: TopicCount,
@@ -300,16 +302,17 @@ impl std::fmt::Display for RecorderCounts {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "recorder counters: frames={} heatmaps={} attention={} masks={} robot_states={} \
+            "recorder counters: frames={} heatmaps={} attention={} masks={} vessel_maps={} robot_states={} \
              gaze_samples={} link_health={} latency_rows={} events={} sim_truth={} operator={} \
-             gaps_frames={} gaps_heatmaps={} gaps_sim_truth={} gaps_attention={} gaps_masks={} gaps_robot_states={} \
-             full_frames={} full_heatmaps={} full_attention={} full_masks={} \
+             gaps_frames={} gaps_heatmaps={} gaps_sim_truth={} gaps_attention={} gaps_masks={} gaps_vessel_maps={} gaps_robot_states={} \
+             full_frames={} full_heatmaps={} full_attention={} full_masks={} full_vessel_maps={} \
              full_robot_states={} full_gaze_samples={} full_heartbeats={} queue_full={} \
              receive_errors={} lost={}",
             self.frames.written,
             self.heatmaps.written,
             self.attention.written,
             self.masks.written,
+            self.vessel_maps.written,
             self.robot_states.written,
             self.gaze_samples.written,
             self.link_health.written,
@@ -322,11 +325,13 @@ impl std::fmt::Display for RecorderCounts {
             self.sim_truth.gaps,
             self.attention.gaps,
             self.masks.gaps,
+            self.vessel_maps.gaps,
             self.robot_states.gaps,
             self.frames.full,
             self.heatmaps.full,
             self.attention.full,
             self.masks.full,
+            self.vessel_maps.full,
             self.robot_states.full,
             self.gaze_samples.full,
             self.heartbeats.full,
@@ -354,6 +359,7 @@ struct Topics {
     attention: Channel<RawImage>,
     mask: Channel<RawImage>,
     mask_result: Channel<MaskRecord>,
+    vessel_map: Channel<RawImage>,
     robot_state: Channel<RobotStateRecord>,
     link_health: Channel<LinkHealthRecord>,
     latency: Channel<LatencyRecord>,
@@ -372,6 +378,7 @@ enum Entry {
     Attention(Box<RawImage>, u64),
     Mask(Box<RawImage>, u64),
     MaskResult(Box<MaskRecord>, u64),
+    VesselMap(Box<RawImage>, u64),
     RobotState(Box<RobotStateRecord>, u64),
     LinkHealth(Box<LinkHealthRecord>, u64),
     Latency(Box<LatencyRecord>, u64),
@@ -410,6 +417,7 @@ impl Topics {
                 Entry::Attention(m, t) => self.attention.log_with_time(&m, t),
                 Entry::Mask(m, t) => self.mask.log_with_time(&m, t),
                 Entry::MaskResult(m, t) => self.mask_result.log_with_time(&m, t),
+                Entry::VesselMap(m, t) => self.vessel_map.log_with_time(&m, t),
                 Entry::RobotState(m, t) => self.robot_state.log_with_time(&m, t),
                 Entry::LinkHealth(m, t) => self.link_health.log_with_time(&m, t),
                 Entry::Latency(m, t) => self.latency.log_with_time(&m, t),
@@ -426,6 +434,7 @@ struct Inputs {
     heatmaps: SliceSubscriber<channels::GazeHeatmaps>,
     attention: SliceSubscriber<channels::Attention>,
     masks: SliceSubscriber<channels::Masks>,
+    vessel_maps: SliceSubscriber<channels::VesselMaps>,
     gaze_samples: ValueSubscriber<channels::GazeSamples>,
     robot_states: ValueSubscriber<channels::RobotStates>,
     link_health: ValueSubscriber<channels::LinkHealths>,
@@ -478,6 +487,7 @@ impl Recorder {
             heatmaps: ipc.subscriber::<channels::GazeHeatmaps>(sizes.heatmap)?,
             attention: ipc.subscriber::<channels::Attention>(sizes.mask)?,
             masks: ipc.subscriber::<channels::Masks>(sizes.mask)?,
+            vessel_maps: ipc.subscriber::<channels::VesselMaps>(sizes.mask)?,
             gaze_samples: ipc.value_subscriber::<channels::GazeSamples>()?,
             robot_states: ipc.value_subscriber::<channels::RobotStates>()?,
             link_health: ipc.value_subscriber::<channels::LinkHealths>()?,
@@ -532,6 +542,7 @@ impl Recorder {
             attention: channel("/attention").build(),
             mask: channel("/mask").build(),
             mask_result: channel("/mask/result").build(),
+            vessel_map: channel("/vessel-map").build(),
             robot_state: channel("/robot/state").build(),
             link_health: channel("/link/health").build(),
             latency: channel("/latency").build(),
@@ -625,6 +636,7 @@ impl Recorder {
         self.take_heatmaps();
         self.take_attention();
         self.take_masks();
+        self.take_vessel_maps();
         self.take_sim_truth();
         self.take_values();
         self.written() - before
@@ -636,6 +648,7 @@ impl Recorder {
             + c.heatmaps.written
             + c.attention.written
             + c.masks.written
+            + c.vessel_maps.written
             + c.robot_states.written
             + c.gaze_samples.written
             + c.link_health.written
@@ -812,6 +825,36 @@ impl Recorder {
         self.counts
             .masks
             .drained(n, channels::Masks::CAPACITY.subscriber_buffer);
+    }
+
+    fn take_vessel_maps(&mut self) {
+        let mut n = 0;
+        loop {
+            let map = match self.inputs.vessel_maps.receive() {
+                Ok(Some(map)) => map,
+                Ok(None) => break,
+                Err(e) => return self.receive_error("a vessel map", e),
+            };
+            n += 1;
+            let h = *map.header();
+            // Maps come for every `every_frames`-th frame only: gaps of the schedule are none.
+            self.counts
+                .vessel_maps
+                .take(h.trace.seq / u64::from(h.every_frames.max(1)));
+            let data = map
+                .payload()
+                .iter()
+                .map(|&v| v.saturating_mul(255))
+                .collect();
+            drop(map);
+            let t = h.trace.capture_ns;
+            let image = self.image(t, h.width, h.height, "mono8", data);
+            let wall = self.wall_ns(t);
+            self.send(Entry::VesselMap(Box::new(image), wall));
+        }
+        self.counts
+            .vessel_maps
+            .drained(n, channels::VesselMaps::CAPACITY.subscriber_buffer);
     }
 
     fn take_sim_truth(&mut self) {
@@ -1032,7 +1075,7 @@ mod tests {
                 .unwrap_or_default()
         };
         match topic {
-            "/frame" | "/gaze/heatmap" | "/attention" | "/mask" => Some(Vec::new()),
+            "/frame" | "/gaze/heatmap" | "/attention" | "/mask" | "/vessel-map" => Some(Vec::new()),
             "/frame/info" => Some(fields(schemars::schema_for!(FrameRecord))),
             "/mask/result" => Some(fields(schemars::schema_for!(MaskRecord))),
             "/robot/state" => Some(fields(schemars::schema_for!(RobotStateRecord))),

@@ -111,7 +111,7 @@ slice_channel!(
     /// Every vessel of a frame (the segmenter model's mask for an all-zero attention, made by
     /// the vessel-map service), every `models.vessel_map_every_frames`, for the history's drift
     /// correction.
-    VesselMaps, "russ/vessel-map", VesselMapHeader, u8, PER_FRAME
+    VesselMaps, "russ/vessel-map", VesselMapHeader, u8, PER_FRAME_RECORDED
 );
 
 value_channel!(

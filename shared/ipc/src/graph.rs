@@ -145,7 +145,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         name: "russ/vessel-map",
         carries: "every vessel of a frame, for the drift correction",
         publishers: &["vessel-map"],
-        subscribers: &[opt("history")],
+        subscribers: &[opt("history"), opt("recorder")],
         many_publishers: false,
     },
     ChannelSpec {
