@@ -8,7 +8,7 @@
 use russ_core::monotonic_ns;
 use russ_gaze::{TrackerSample, datagram};
 use russ_ipc::Domain;
-use russ_tests::{Peer, bin, unique_domain};
+use russ_tests::{Peer, bin, free_udp_port, unique_domain};
 use std::collections::HashMap;
 use std::net::UdpSocket;
 use std::path::Path;
@@ -57,11 +57,6 @@ fn field(line: &str, key: &str) -> u64 {
 /// Peers are SIGKILLed when dropped; remove what they left so /dev/shm stays clean.
 fn cleanup(domain: &str) {
     Domain::new(domain).unwrap().remove_leftover_files();
-}
-
-fn free_udp_port() -> u16 {
-    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind");
-    socket.local_addr().expect("addr").port()
 }
 
 /// Datagram tools: every sample gets a fresh, increasing tracker time on the host clock.
