@@ -159,28 +159,11 @@ pub fn supervisor_status(
         .collect()
 }
 
-/// First of the ports [`free_udp_port`] hands out, and how many there are: below Linux's
-/// ephemeral range (32768-60999), where no socket bound to port 0 ever lands, and clear of the
-/// fixed ports of `config/` (30200, 30201, 45454, 8765).
-const TEST_PORTS: std::ops::Range<u32> = 20_000..30_000;
-
-/// A free loopback UDP port (released again; the test binds it a moment later). Taken in turn
-/// from [`TEST_PORTS`], from a start drawn from the process id: a port from the kernel's
-/// ephemeral range could be handed to another test's `bind(0)` between its release here and
-/// its bind in the process under test ("Address already in use"), and a counter never hands
-/// out one port twice in one test process.
+/// A free loopback UDP port (released again; the test binds it a moment later), from the same
+/// allocator as `russ experiment` and `russ bench`: never one from the kernel's ephemeral range,
+/// never one twice per test process (`russ_system::loopback`).
 pub fn free_udp_port() -> u16 {
-    static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
-    let count = TEST_PORTS.end - TEST_PORTS.start;
-    let start = std::process::id() % count;
-    loop {
-        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        assert!(n < count, "no free UDP port left in {TEST_PORTS:?}");
-        let port = (TEST_PORTS.start + (start + n) % count) as u16;
-        if std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
-            return port;
-        }
-    }
+    russ_system::loopback::free_udp_port().expect("a free loopback UDP port")
 }
 
 /// True if a process with this pid exists (zombies included).

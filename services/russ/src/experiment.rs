@@ -234,12 +234,9 @@ pub(crate) fn toml_string(s: &str) -> String {
     format!("{s:?}")
 }
 
-/// A UDP port on loopback that is free now.
+/// A loopback UDP port that is free now, for a generated system's FRI link.
 pub(crate) fn free_udp_port() -> Result<u16, ExperimentError> {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .map_err(io_error("cannot find a free UDP port"))
+    russ_system::loopback::free_udp_port().map_err(io_error("cannot find a free UDP port"))
 }
 
 /// The home joints of `base` with the probe rotated by `tilt_rad` about its own y axis at the

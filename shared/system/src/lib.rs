@@ -3,7 +3,10 @@
 //! Each process reads only its own sections (`russ_config::Common` and the section types of
 //! its libraries); this crate composes every section into one schema that rejects unknown keys
 //! anywhere, so a typo in any section is caught before a service starts. It depends on every
-//! domain library, which is why no service links it.
+//! domain library, which is why no service links it. [`loopback`] gives the systems the tools
+//! generate their own ports.
+
+pub mod loopback;
 
 use russ_config::{ConfigError, ServiceSpec, Sizes, SupervisorSection, SystemSection};
 use russ_core::validate::{Problems, Validate, key};
