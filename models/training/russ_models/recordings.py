@@ -34,6 +34,13 @@ GLANCED, PERTURBED = "glanced", "perturbed"
 # vessel while the gaze has been on the new one for longer than a glance lasts.
 LAGGING = "lagging"
 LAG_FRAMES = 45
+# DROPPED is a LAGGING history (lag 0 to LAG_FRAMES) whose newest 1 to DROP_FRAMES masks are
+# zeros: a closed loop that followed a vessel and then lost it (the segmenter, given attention
+# spread over two vessels, finds none). Without it the estimator has only seen masks that are
+# there throughout or never, and where they vanish in the middle of a switch it keeps the gaze's
+# 64-frame mean, the old vessel.
+DROPPED = "dropped"
+DROP_FRAMES = 30
 # Largest shift (px at 64x64) and dilation/erosion radius (px at 128x128) of PERTURBED.
 PERTURB_SHIFT_PX = 4
 PERTURB_MORPH_PX = 3
@@ -209,12 +216,14 @@ def window(recording: Recording, t: int, kind: str, rng: np.random.Generator | N
     elif kind == GLANCED:
         p = previous[have]
         masks[have] = halve(recording.sweep.masks[p, recording.channel(p, recording.gaze_target)])
-    elif kind == LAGGING:
+    elif kind in (LAGGING, DROPPED):
         if rng is None:
-            raise ValueError("lagging mask histories need an rng")
-        p = previous - int(rng.integers(1, LAG_FRAMES + 1))
+            raise ValueError(f"{kind} mask histories need an rng")
+        p = previous - int(rng.integers(1 if kind == LAGGING else 0, LAG_FRAMES + 1))
         late = p >= 0
         masks[late] = halve(recording.sweep.masks[p[late], recording.channel(p[late], recording.labels())])
+        if kind == DROPPED:
+            masks[HISTORY_FRAMES - int(rng.integers(1, DROP_FRAMES + 1)):] = 0.0
     elif kind == PERTURBED:
         if rng is None:
             raise ValueError("perturbed mask histories need an rng")
