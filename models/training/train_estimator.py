@@ -40,13 +40,13 @@ from russ_models import data, estimator, recordings, served
 from russ_models.export import Entry, Tensor, export
 from russ_models.heatmap import pseudo_heatmap
 from russ_models.recordings import (BLANK, GLANCED, HISTORY_FRAMES, HISTORY_SIZE, IMPERFECT, LAG_FRAMES,
-                                   LAGGING, LOCKED, PERFECT, PERTURBED)
+                                   LAGGING, PERFECT, PERTURBED)
 from train_segmenter import RUNS, dice_loss, dice_score
 
 # Frame rate of the recordings (`russ dataset sim --fps 30`).
 FPS = 30.0
 # Mask history kinds and how often each is drawn.
-KINDS = {PERFECT: 0.2, LAGGING: 0.25, LOCKED: 0.1, BLANK: 0.1, PERTURBED: 0.15, IMPERFECT: 0.1, GLANCED: 0.1}
+KINDS = {PERFECT: 0.3, LAGGING: 0.25, BLANK: 0.1, PERTURBED: 0.15, IMPERFECT: 0.1, GLANCED: 0.1}
 # Loss difference (BCE + Dice) that makes one hypothesis e times more right than another.
 GATE_TEMPERATURE = 0.05
 # Frames after a glance that still count as its event window.

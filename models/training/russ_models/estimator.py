@@ -15,13 +15,8 @@ that turns one map into a pseudo-attention-like blob:
 - *dwelt on*: where the gaze has been over the whole history (the mean of all T heatmaps).
 A temporal network decides between them from per-frame evidence: how much of frame t's gaze
 mass falls on the mask of frame t and on the newest mask (each dilated by a few radii, so a
-calibration offset of a few pixels still counts as "on"), how much of it falls where the gaze is
-now (the core of *looked at*, dilated the same way), whether the gaze was valid, whether a mask
-existed, and how far the mask of frame t agrees with the newest one. The share near the gaze of
-now is the only evidence of how long the gaze has been where it is that does not go through the
-masks: without it, where the masks are lost (blank, or a segmenter that found nothing), every
-mask share is zero and the gate cannot tell a gaze that moved two seconds ago from one that never
-moved, and keeps *dwelt on*, the old vessel (models/training/RUNS.md, run 21). It is a causal stack of
+calibration offset of a few pixels still counts as "on"), whether the gaze was valid, whether a
+mask existed, and how far the mask of frame t agrees with the newest one. It is a causal stack of
 dilated 1D convolutions over the T frames whose receptive field is the whole history, read at the
 newest frame: softmax weights of the three hypotheses, and the output is their weighted sum.
 
@@ -146,30 +141,19 @@ class IntentionEstimator(nn.Module):
         self.area = (size / 64) ** 2
         # Temporal weights of the "looked at" map, newest last; they start on the newest frames.
         self.recent_logits = nn.Parameter(torch.linspace(-2.0, 0.0, RECENT_FRAMES))
-        # Temporal weights of the "dwelt on" map over the whole history; they start as its mean.
-        self.dwelt_logits = nn.Parameter(torch.zeros(frames))
         self.followed = BlobNet(hidden)
         self.looked_at = BlobNet(hidden)
         self.dwelt_on = BlobNet(hidden)
-        self.gate = TemporalGate(3 * len(self.radii) + 3, frames, width)
+        self.gate = TemporalGate(2 * len(self.radii) + 3, frames, width)
 
-    def recent(self, gaze: torch.Tensor) -> torch.Tensor:
-        """[B, T, H, W] gaze -> [B, 1, H, W]: the learned temporal weighting of the newest
-        `RECENT_FRAMES` heatmaps, where the gaze is now."""
-        weights = torch.softmax(self.recent_logits, dim=0).view(1, RECENT_FRAMES, 1, 1)
-        return (gaze[:, -RECENT_FRAMES:] * weights).sum(dim=1, keepdim=True)
-
-    def evidence(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor) -> torch.Tensor:
-        """[B, T, H, W] gaze and masks, [B, 1, H, W] recent gaze -> [B, F, T] per-frame
-        evidence for the gate."""
+    def evidence(self, gaze: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        """[B, T, H, W] gaze and masks -> [B, F, T] per-frame evidence for the gate."""
         mass = gaze.sum(dim=(2, 3))
         share = []
         newest = masks[:, -1:]
-        core = (normalised(recent) > NEAR_LEVEL).float()
         for radius in self.radii:
             share.append((gaze * dilate(masks, radius)).sum(dim=(2, 3)) / (mass + EPS))
             share.append((gaze * dilate(newest, radius)).sum(dim=(2, 3)) / (mass + EPS))
-            share.append((gaze * dilate(core, radius)).sum(dim=(2, 3)) / (mass + EPS))
         valid = torch.clamp(mass / (VALID_MASS * self.area), 0.0, 1.0)
         mask_area = masks.sum(dim=(2, 3))
         present = torch.clamp(mask_area / (MASK_MASS * self.area), 0.0, 1.0)
@@ -177,8 +161,10 @@ class IntentionEstimator(nn.Module):
         agree = overlap / (newest.sum(dim=(2, 3)) + mask_area - overlap + 1.0)
         return torch.stack([*share, valid, present, agree], dim=1)
 
-    def hypotheses(self, gaze: torch.Tensor, masks: torch.Tensor, recent: torch.Tensor) -> torch.Tensor:
+    def hypotheses(self, gaze: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """[B, 3, H, W]: followed, looked at, dwelt on."""
+        weights = torch.softmax(self.recent_logits, dim=0).view(1, RECENT_FRAMES, 1, 1)
+        recent = (gaze[:, -RECENT_FRAMES:] * weights).sum(dim=1, keepdim=True)
         followed = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
         # Where the followed masks hold more than one vessel (a segmenter that was given two,
         # or one vessel and the branch that splits off it), the gaze says which one is
@@ -200,8 +186,7 @@ class IntentionEstimator(nn.Module):
             / (recent.sum(dim=(2, 3), keepdim=True) + EPS)
         on = torch.clamp(on / ON_FULL, 0.0, 1.0)
         followed = followed * (on * near + (1.0 - on))
-        dwelt_weights = torch.softmax(self.dwelt_logits, dim=0).view(1, self.frames, 1, 1)
-        dwelt = (gaze * dwelt_weights).sum(dim=1, keepdim=True)
+        dwelt = gaze.mean(dim=1, keepdim=True)
         return torch.cat([
             self.followed(followed),
             self.looked_at(normalised(recent)),
@@ -211,8 +196,7 @@ class IntentionEstimator(nn.Module):
     def parts(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The gate's weights [B, 3] and the hypotheses' maps [B, 3, H, W]."""
         gaze, masks = gaze_history[:, 0], mask_history[:, 0]
-        recent = self.recent(gaze)
-        return self.gate(self.evidence(gaze, masks, recent)), self.hypotheses(gaze, masks, recent)
+        return self.gate(self.evidence(gaze, masks)), self.hypotheses(gaze, masks)
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
         w, maps = self.parts(gaze_history, mask_history)

@@ -34,15 +34,6 @@ GLANCED, PERTURBED = "glanced", "perturbed"
 # vessel while the gaze has been on the new one for longer than a glance lasts.
 LAGGING = "lagging"
 LAG_FRAMES = 45
-# LOCKED is a PERFECT history whose newest 1 to HISTORY_FRAMES masks are those of another vessel
-# of the sweep in view at the window's end (one drawn per window; zeros where it is out of
-# view): a closed loop locked on the
-# wrong vessel, which the segmenter then keeps segmenting (it is given attention on it). The
-# label stays the committed vessel, so the estimator learns to leave masks that the gaze has
-# stayed off, also where they lie right beside the gaze (a branch where it splits off the
-# followed vessel); the other kinds only ever hold masks that are wrong for as long as a glance
-# or a switch's commit lasts.
-LOCKED = "locked"
 # Largest shift (px at 64x64) and dilation/erosion radius (px at 128x128) of PERTURBED.
 PERTURB_SHIFT_PX = 4
 PERTURB_MORPH_PX = 3
@@ -224,21 +215,6 @@ def window(recording: Recording, t: int, kind: str, rng: np.random.Generator | N
         p = previous - int(rng.integers(1, LAG_FRAMES + 1))
         late = p >= 0
         masks[late] = halve(recording.sweep.masks[p[late], recording.channel(p[late], recording.labels())])
-    elif kind == LOCKED:
-        if rng is None:
-            raise ValueError("locked mask histories need an rng")
-        p = previous[have]
-        masks[have] = halve(recording.sweep.masks[p, recording.channel(p, recording.labels())])
-        last = max(t - 1, 0)
-        committed = recording.labels()[last]
-        others = [v for i, v in enumerate(recording.sweep.vessel_ids) if v != committed
-                  and recording.sweep.masks[last, i + 1].sum() >= data.MIN_INSTANCE_PX]
-        if others:
-            other = others[int(rng.integers(len(others)))]
-            locked = np.zeros(HISTORY_FRAMES, dtype=bool)
-            locked[HISTORY_FRAMES - int(rng.integers(1, HISTORY_FRAMES + 1)):] = True
-            locked &= have
-            masks[locked] = halve(recording.sweep.masks[previous[locked], recording.sweep.vessel_ids.index(other) + 1])
     elif kind == PERTURBED:
         if rng is None:
             raise ValueError("perturbed mask histories need an rng")
