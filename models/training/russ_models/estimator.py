@@ -38,9 +38,8 @@ from torch import nn
 MASK_FRAMES = 4
 # Newest gaze heatmaps weighted into the "looked at" map (267 ms at 30 fps, about a fixation).
 RECENT_FRAMES = 8
-# Dilation radii at the 64x64 history size (px): 0, 1 and 3 px at 0.6 mm per px (the drift
-# correction leaves about 1 px of a calibration offset, models/README.md, Evaluation).
-DILATIONS_64 = (0, 1, 3)
+# Dilation radii at the 64x64 history size (px): 0, 2 and 5 px at 0.6 mm per px.
+DILATIONS_64 = (0, 2, 5)
 # Gaze mass (sum of a heatmap) at which a frame counts as fully valid: one kernel of the 64x64
 # raw heatmap (about 7x7 px at 1) sums to about 50.
 VALID_MASS = 8.0
