@@ -793,12 +793,7 @@ impl Recorder {
             n += 1;
             let h = *mask.header();
             self.counts.masks.take(h.trace.seq);
-            // 0/1 as 0/255, so that the image panel shows the vessels.
-            let data = mask
-                .payload()
-                .iter()
-                .map(|&v| v.saturating_mul(255))
-                .collect();
+            let data = vessels_mono8(mask.payload());
             drop(mask);
             let t = h.trace.capture_ns;
             let image = self.image(t, h.width, h.height, "mono8", data);
@@ -841,11 +836,7 @@ impl Recorder {
             self.counts
                 .vessel_maps
                 .take(h.trace.seq / u64::from(h.every_frames.max(1)));
-            let data = map
-                .payload()
-                .iter()
-                .map(|&v| v.saturating_mul(255))
-                .collect();
+            let data = vessels_mono8(map.payload());
             drop(map);
             let t = h.trace.capture_ns;
             let image = self.image(t, h.width, h.height, "mono8", data);
@@ -1050,6 +1041,11 @@ impl Recorder {
             .map_err(|source| RecorderError::Close { path, source })?;
         Ok(counts)
     }
+}
+
+/// A 0/1 vessel mask as 0/255 mono8, so that the image panel shows the vessels.
+fn vessels_mono8(mask: &[u8]) -> Vec<u8> {
+    mask.iter().map(|&v| v.saturating_mul(255)).collect()
 }
 
 fn f32_bytes(values: &[f32]) -> Vec<u8> {
