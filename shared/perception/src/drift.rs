@@ -25,15 +25,15 @@
 //! one ambiguous fixation (the gaze between two vessels) predicts the next fixation elsewhere
 //! wrongly and waits.
 //!
-//! A frame counts as a fixation when its heatmap has mass, none of it on the image's border,
-//! and its centroid moved at most `max_step_px` since the previous frame's (a velocity
-//! threshold: saccades move the gaze by several pixels a frame, a fixation by the tracker
-//! noise). A heatmap on the border is gaze at the image's edge, where the edge cuts off both
-//! what the fixation would be paired with: the heatmap (of gaze just beyond the edge only the
-//! kernels' overlap is on the map, its centroid up to half a kernel inside of the gaze) and the
-//! vessel looked at (its visible pixels lie inside of its centre, where the operator looks).
-//! Such a fixation votes for an offset that is not the tracker's; correcting its gaze point
-//! alone does not mend the vessel's half (docs/ARCHITECTURE.md, Gaze drift correction).
+//! A frame counts as a fixation when its heatmap has mass and its gaze point moved at most
+//! `max_step_px` since the previous frame's (a velocity threshold: saccades move the gaze by
+//! several pixels a frame, a fixation by the tracker noise). At the image's edge the edge cuts
+//! the heatmap off and its centroid lies inside of the gaze, by up to half a kernel; there the
+//! gaze point comes from the far ends of the kernels, which the cut leaves whole
+//! ([`gaze_point`]). Such frames vote like any other: leaving them out leaves, of the fixations
+//! on a vessel near the edge, those whose landing point lay away from it, and the offset found
+//! is then off towards the image's middle by as much as the landing points spread
+//! (docs/ARCHITECTURE.md, Gaze drift correction).
 //!
 //! The gaze renderer's even kernel puts every heatmap half a pixel past its gaze point
 //! ([`russ_vision::heatmap::centroid_shift_px`]), the pseudo heatmaps the estimator was
@@ -109,8 +109,8 @@ pub struct GazeDriftCorrector {
     map_side: usize,
     /// Vessel-map px per heatmap px.
     scale: f32,
-    /// How far past its gaze point a heatmap's centroid lies, heatmap px on both axes.
-    centroid_shift: f32,
+    /// Side of the renderer's square kernel, heatmap px.
+    kernel_px: usize,
     /// Vote radius, px of the vessel map.
     radius: i32,
     /// Votes for the offsets `-radius..=radius` on both axes, row major (`dy` rows).
@@ -184,7 +184,7 @@ impl GazeDriftCorrector {
             heatmap_side,
             map_side,
             scale,
-            centroid_shift: centroid_shift_px(heatmap_kernel_px),
+            kernel_px: heatmap_kernel_px,
             radius,
             votes: vec![0.0; n * n],
             prior,
@@ -415,24 +415,23 @@ impl GazeDriftCorrector {
         })
     }
 
-    /// Remembers the centroid of `heatmap` as frame `seq`'s fixation when it moved at most
-    /// `max_step_px` since the previous frame and the heatmap is not at the image's edge.
+    /// Remembers the gaze point of `heatmap` ([`gaze_point`]) as frame `seq`'s fixation when
+    /// it moved at most `max_step_px` since the previous frame's.
     fn note_fixation(&mut self, seq: u64, heatmap: &[f32]) {
-        let edge = touches_edge(heatmap, self.heatmap_side);
-        let Some(centroid) = centroid(heatmap, self.heatmap_side).filter(|_| !edge) else {
+        let Some(point) = gaze_point(heatmap, self.heatmap_side, self.kernel_px) else {
             self.previous = None;
             return;
         };
         let steady = self.previous.is_some_and(|(prev_seq, prev)| {
             prev_seq + 1 == seq && {
-                let (dx, dy) = (centroid[0] - prev[0], centroid[1] - prev[1]);
+                let (dx, dy) = (point[0] - prev[0], point[1] - prev[1]);
                 (dx * dx + dy * dy).sqrt() <= self.params.max_step_px
             }
         });
-        self.previous = Some((seq, centroid));
+        self.previous = Some((seq, point));
         if steady {
-            let point = centroid.map(|c| (c - self.centroid_shift) * self.scale);
-            self.fixations[self.next_slot] = Some(Fixation { seq, gaze: point });
+            let gaze = point.map(|c| c * self.scale);
+            self.fixations[self.next_slot] = Some(Fixation { seq, gaze });
             self.next_slot = (self.next_slot + 1) % FIXATION_SLOTS;
             self.counters.fixations += 1;
         }
@@ -518,28 +517,68 @@ fn check_length(what: &'static str, seq: u64, side: usize, got: usize) -> Result
 /// kernel that ends inside the image leaves its border at zero.
 const EDGE_SHARE: f32 = 0.1;
 
-/// Whether a square heatmap (maximum one) has mass on its outer rows or columns: gaze at the
-/// image's edge, which cut off a kernel there (see the module doc).
-fn touches_edge(heatmap: &[f32], side: usize) -> bool {
-    let last = side - 1;
-    let rows = heatmap[..side].iter().chain(&heatmap[last * side..]);
-    let columns = (0..side).flat_map(|r| [&heatmap[r * side], &heatmap[r * side + last]]);
-    rows.chain(columns).any(|&v| v >= EDGE_SHARE)
-}
-
-/// The mass-weighted centroid of a square heatmap, px (pixel centres at +0.5), or `None`
-/// when it has no mass.
-fn centroid(heatmap: &[f32], side: usize) -> Option<[f32; 2]> {
-    let (mut m, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
-    for (i, &v) in heatmap.iter().enumerate() {
-        if v > 0.0 {
-            let v = f64::from(v);
-            m += v;
-            sx += v * ((i % side) as f64 + 0.5);
-            sy += v * ((i / side) as f64 + 0.5);
-        }
+/// The gaze point of a square heatmap of the renderer (`kernel_px` box kernels, maximum one),
+/// px with pixel centres at +0.5, or `None` when it has no mass or the image's edges cut it
+/// off on both sides of an axis.
+///
+/// Along an axis on which the heatmap ends inside the image the point is the centroid less
+/// the renderer's shift ([`centroid_shift_px`]). Where the image's edge cut the heatmap off
+/// (mass on the border), the centroid lies inside of the gaze by up to half a kernel, and the
+/// point comes from the kernels' far ends instead, which the cut leaves whole: a point in
+/// pixel `p` covers `p - (k - 1 - k/2) ..= p + k/2` (the renderer's anchor), so its profile
+/// along the axis falls at `p + k/2` and rises at `p - (k - 1 - k/2)`. A frame's gaze spans
+/// less than a kernel, so the profile's falls are exactly the far ends of its points'
+/// kernels. Leaving such frames out instead biases the correction towards the image's middle:
+/// of the fixation frames on a superficial vessel 3.5-5.5 mm deep, 83-90 % reach the top edge,
+/// and the rest are those whose gaze landed low (docs/ARCHITECTURE.md, Gaze drift correction).
+fn gaze_point(heatmap: &[f32], side: usize, kernel_px: usize) -> Option<[f32; 2]> {
+    let max = heatmap.iter().fold(0.0f32, |m, &v| m.max(v));
+    if max <= 0.0 {
+        return None;
     }
-    (m > 0.0).then(|| [(sx / m) as f32, (sy / m) as f32])
+    let last = side - 1;
+    let (before, after) = (
+        (kernel_px / 2) as f32,
+        (kernel_px - 1 - kernel_px / 2) as f32,
+    );
+    let shift = centroid_shift_px(kernel_px);
+    let mut point = [0.0f32; 2];
+    for (axis, at) in point.iter_mut().enumerate() {
+        // The heatmap's profile along the axis (x: column sums, y: row sums), and whether its
+        // first and last line along the axis carry mass.
+        let line = |i: usize, j: usize| {
+            if axis == 0 {
+                heatmap[j * side + i]
+            } else {
+                heatmap[i * side + j]
+            }
+        };
+        let profile = |i: usize| (0..side).map(|j| f64::from(line(i, j))).sum::<f64>();
+        let cut = |i: usize| (0..side).any(|j| line(i, j) >= EDGE_SHARE * max);
+        let (low, high) = (cut(0), cut(last));
+        let mean = |weight: &dyn Fn(usize) -> f64| {
+            let (mut m, mut s) = (0.0f64, 0.0f64);
+            for i in 0..side {
+                let w = weight(i);
+                m += w;
+                s += w * (i as f64 + 0.5);
+            }
+            (m > 0.0).then(|| (s / m) as f32)
+        };
+        *at = match (low, high) {
+            (false, false) => mean(&profile)? - shift,
+            (true, false) => {
+                let next = |i: usize| if i < last { profile(i + 1) } else { 0.0 };
+                mean(&|i| (profile(i) - next(i)).max(0.0))? - before
+            }
+            (false, true) => {
+                let prev = |i: usize| if i > 0 { profile(i - 1) } else { 0.0 };
+                mean(&|i| (profile(i) - prev(i)).max(0.0))? + after
+            }
+            (true, true) => return None,
+        };
+    }
+    Some(point)
 }
 
 /// `out(x, y) = src(x + offset[0], y + offset[1])`, bilinear, zero outside the image. Only the
@@ -594,6 +633,21 @@ mod tests {
     /// An odd kernel: the test heatmaps are Gaussians centred on the gaze, shifted by nothing.
     const KERNEL: usize = 5;
 
+    /// The mass-weighted centroid of a square heatmap, px (pixel centres at +0.5), or `None`
+    /// when it has no mass.
+    fn centroid(heatmap: &[f32], side: usize) -> Option<[f32; 2]> {
+        let (mut m, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
+        for (i, &v) in heatmap.iter().enumerate() {
+            if v > 0.0 {
+                let v = f64::from(v);
+                m += v;
+                sx += v * ((i % side) as f64 + 0.5);
+                sy += v * ((i / side) as f64 + 0.5);
+            }
+        }
+        (m > 0.0).then(|| [(sx / m) as f32, (sy / m) as f32])
+    }
+
     /// A gaze heatmap: a Gaussian of sigma 1.5 px at `at` (heatmap px).
     fn gaze(at: [f32; 2]) -> Vec<f32> {
         (0..HEATMAP * HEATMAP)
@@ -616,6 +670,17 @@ mod tests {
                 }))
             })
             .collect()
+    }
+
+    /// The gaze service's renderer for `HEATMAP` px heatmaps: 30 at 32 px is a kernel of 4
+    /// (even: its heatmaps lie half a pixel past the gaze), 40 one of 5 (odd: centred).
+    fn renderer(reference_kernel_px: usize) -> russ_vision::heatmap::GazeHeatmapper {
+        russ_vision::heatmap::GazeHeatmapper::new(&russ_vision::heatmap::HeatmapParams {
+            height_px: HEATMAP,
+            width_px: HEATMAP,
+            reference_kernel_px,
+        })
+        .unwrap()
     }
 
     /// A small deterministic jitter in [-0.5, 0.5).
@@ -684,20 +749,12 @@ mod tests {
 
     #[test]
     fn the_offset_found_with_the_gaze_renderers_heatmaps_is_the_trackers_whatever_the_kernel() {
-        use russ_vision::heatmap::{GazeHeatmapper, HeatmapParams};
         let offset = [2.0, -1.0];
         // Two vessels farther apart than the largest offset, fixated in turn at their centres.
         let centres = [[21.0, 17.0], [45.0, 49.0]];
         let map = vessels(&centres, 3.0);
-        // 30 at 32 px is a kernel of 4 (even: its heatmaps lie half a pixel past the gaze), 40
-        // one of 5 (odd: centred).
         for reference_kernel_px in [30, 40] {
-            let mut renderer = GazeHeatmapper::new(&HeatmapParams {
-                height_px: HEATMAP,
-                width_px: HEATMAP,
-                reference_kernel_px,
-            })
-            .unwrap();
+            let mut renderer = renderer(reference_kernel_px);
             let kernel = renderer.kernel_px()[1];
             let params = DriftCorrectionParams::default();
             let mut c = GazeDriftCorrector::new(&params, HEATMAP, kernel, MAP).unwrap();
@@ -879,31 +936,75 @@ mod tests {
     }
 
     #[test]
-    fn a_heatmap_cut_off_by_the_images_edge_is_no_fixation() {
-        use russ_vision::heatmap::{GazeHeatmapper, HeatmapParams};
-        let mut renderer = GazeHeatmapper::new(&HeatmapParams {
-            height_px: HEATMAP,
-            width_px: HEATMAP,
-            reference_kernel_px: 30,
-        })
-        .unwrap();
-        let mut heatmap = vec![0.0; HEATMAP * HEATMAP];
-        // 1.5 px above the image (its kernel's overlap alone is on the map, centroid inside),
-        // just inside the right edge, and in the middle.
-        for (at, fixations) in [([16.0, -1.5], 0), ([31.2, 16.0], 0), ([16.0, 16.0], 4)] {
-            let mut c = GazeDriftCorrector::new(
-                &DriftCorrectionParams::default(),
-                HEATMAP,
-                russ_vision::heatmap::scaled_kernel_px(30, HEATMAP),
-                MAP,
-            )
-            .unwrap();
-            renderer.render(&[at], &mut heatmap).unwrap();
-            for seq in 0..5 {
-                c.observe_gaze(seq, &heatmap).unwrap();
+    fn a_heatmap_cut_off_by_the_images_edge_gives_its_gaze_point_from_the_kernels_far_ends() {
+        for reference_kernel_px in [30, 40] {
+            let mut renderer = renderer(reference_kernel_px);
+            let kernel = renderer.kernel_px()[1];
+            let mut heatmap = vec![0.0; HEATMAP * HEATMAP];
+            // Above the image (its kernel's overlap alone on the map), just inside each edge,
+            // in a corner, and in the middle; a point anywhere in pixel p is at p + 0.5.
+            for at in [
+                [16.2, -1.5],
+                [31.2, 16.0],
+                [0.4, 9.7],
+                [20.0, 31.6],
+                [0.3, 0.8],
+                [16.0, 16.0],
+            ] {
+                renderer.render(&[at], &mut heatmap).unwrap();
+                let point = gaze_point(&heatmap, HEATMAP, kernel).unwrap();
+                let expected = at.map(|c| c.floor() + 0.5);
+                assert!(
+                    distance(point, expected) < 1e-4,
+                    "kernel {kernel}, gaze at {at:?}: point {point:?}, expected {expected:?}"
+                );
             }
-            assert_eq!(c.counters().fixations, fixations, "gaze at {at:?}");
+            // Points of one frame in pixels (5, 0), (6, 0) and (5, 1): along the cut axis the
+            // far ends give their mean row exactly; along the other the centroid weights each
+            // by its kernel's part on the image (the point in row 1 has more of it there).
+            renderer
+                .render(&[[5.2, 0.1], [6.7, 0.4], [5.9, 1.8]], &mut heatmap)
+                .unwrap();
+            let point = gaze_point(&heatmap, HEATMAP, kernel).unwrap();
+            assert!(
+                (point[1] - (0.5 + 1.0 / 3.0)).abs() < 1e-4,
+                "kernel {kernel}: {point:?}"
+            );
+            assert!(
+                (point[0] - (5.5 + 1.0 / 3.0)).abs() < 0.1,
+                "kernel {kernel}: {point:?}"
+            );
         }
+    }
+
+    #[test]
+    fn the_offset_is_found_from_fixations_at_the_images_edge_alone() {
+        let mut renderer = renderer(30);
+        let kernel = renderer.kernel_px()[1];
+        // One vessel near the top of the image, fixated with a landing point per fixation, by
+        // a tracker whose offset puts the gaze closer to the top: every heatmap but those of
+        // the lowest landing points reaches the top edge.
+        let offset = [1.5, -1.0];
+        let map = vessels(&[[21.0, 6.0]], 3.0);
+        let mut c =
+            GazeDriftCorrector::new(&DriftCorrectionParams::default(), HEATMAP, kernel, MAP)
+                .unwrap();
+        let mut heatmap = vec![0.0; HEATMAP * HEATMAP];
+        for seq in 0..600 {
+            let fixation = seq / 10;
+            let at = [
+                10.5 + 2.0 * jitter(fixation) + offset[0],
+                3.0 + 2.0 * jitter(fixation + 7) + offset[1],
+            ];
+            renderer.render(&[at], &mut heatmap).unwrap();
+            c.observe_gaze(seq, &heatmap).unwrap();
+            c.observe_vessels(seq, &map).unwrap();
+        }
+        let found = c.offset_px();
+        assert!(
+            distance(found, offset) < 0.3,
+            "found {found:?} for {offset:?}"
+        );
     }
 
     #[test]
