@@ -111,6 +111,8 @@ pub struct GazeDriftCorrector {
     scale: f32,
     /// Side of the renderer's square kernel, heatmap px.
     kernel_px: usize,
+    /// A heatmap's column and row sums, for [`gaze_point`].
+    profiles: Vec<f64>,
     /// Vote radius, px of the vessel map.
     radius: i32,
     /// Votes for the offsets `-radius..=radius` on both axes, row major (`dy` rows).
@@ -185,6 +187,7 @@ impl GazeDriftCorrector {
             map_side,
             scale,
             kernel_px: heatmap_kernel_px,
+            profiles: vec![0.0; 2 * heatmap_side],
             radius,
             votes: vec![0.0; n * n],
             prior,
@@ -418,7 +421,8 @@ impl GazeDriftCorrector {
     /// Remembers the gaze point of `heatmap` ([`gaze_point`]) as frame `seq`'s fixation when
     /// it moved at most `max_step_px` since the previous frame's.
     fn note_fixation(&mut self, seq: u64, heatmap: &[f32]) {
-        let Some(point) = gaze_point(heatmap, self.heatmap_side, self.kernel_px) else {
+        let side = self.heatmap_side;
+        let Some(point) = gaze_point(heatmap, side, self.kernel_px, &mut self.profiles) else {
             self.previous = None;
             return;
         };
@@ -531,31 +535,47 @@ const EDGE_SHARE: f32 = 0.1;
 /// kernels. Leaving such frames out instead biases the correction towards the image's middle:
 /// of the fixation frames on a superficial vessel 3.5-5.5 mm deep, 83-90 % reach the top edge,
 /// and the rest are those whose gaze landed low (docs/ARCHITECTURE.md, Gaze drift correction).
-fn gaze_point(heatmap: &[f32], side: usize, kernel_px: usize) -> Option<[f32; 2]> {
+fn gaze_point(
+    heatmap: &[f32],
+    side: usize,
+    kernel_px: usize,
+    profiles: &mut [f64],
+) -> Option<[f32; 2]> {
     let max = heatmap.iter().fold(0.0f32, |m, &v| m.max(v));
     if max <= 0.0 {
         return None;
     }
+    // The heatmap's profiles: column sums (along x), then row sums (along y).
+    let (columns, rows) = profiles.split_at_mut(side);
+    columns.fill(0.0);
+    rows.fill(0.0);
+    for (row, values) in rows.iter_mut().zip(heatmap.chunks_exact(side)) {
+        for (column, &v) in columns.iter_mut().zip(values) {
+            *column += f64::from(v);
+            *row += f64::from(v);
+        }
+    }
     let last = side - 1;
+    let edge = EDGE_SHARE * max;
+    // Whether the image's first and last line across each axis carry mass: columns 0 and
+    // `last` for x, rows 0 and `last` for y.
+    let cut = [
+        [
+            (0..side).any(|r| heatmap[r * side] >= edge),
+            (0..side).any(|r| heatmap[r * side + last] >= edge),
+        ],
+        [
+            heatmap[..side].iter().any(|&v| v >= edge),
+            heatmap[last * side..].iter().any(|&v| v >= edge),
+        ],
+    ];
     let (before, after) = (
         (kernel_px / 2) as f32,
         (kernel_px - 1 - kernel_px / 2) as f32,
     );
     let shift = centroid_shift_px(kernel_px);
     let mut point = [0.0f32; 2];
-    for (axis, at) in point.iter_mut().enumerate() {
-        // The heatmap's profile along the axis (x: column sums, y: row sums), and whether its
-        // first and last line along the axis carry mass.
-        let line = |i: usize, j: usize| {
-            if axis == 0 {
-                heatmap[j * side + i]
-            } else {
-                heatmap[i * side + j]
-            }
-        };
-        let profile = |i: usize| (0..side).map(|j| f64::from(line(i, j))).sum::<f64>();
-        let cut = |i: usize| (0..side).any(|j| line(i, j) >= EDGE_SHARE * max);
-        let (low, high) = (cut(0), cut(last));
+    for (axis, profile) in [&*columns, &*rows].into_iter().enumerate() {
         let mean = |weight: &dyn Fn(usize) -> f64| {
             let (mut m, mut s) = (0.0f64, 0.0f64);
             for i in 0..side {
@@ -565,17 +585,19 @@ fn gaze_point(heatmap: &[f32], side: usize, kernel_px: usize) -> Option<[f32; 2]
             }
             (m > 0.0).then(|| (s / m) as f32)
         };
-        *at = match (low, high) {
-            (false, false) => mean(&profile)? - shift,
-            (true, false) => {
-                let next = |i: usize| if i < last { profile(i + 1) } else { 0.0 };
-                mean(&|i| (profile(i) - next(i)).max(0.0))? - before
+        point[axis] = match cut[axis] {
+            [false, false] => mean(&|i| profile[i])? - shift,
+            // The profile's falls: the kernels' far ends after the gaze.
+            [true, false] => {
+                let next = |i: usize| if i < last { profile[i + 1] } else { 0.0 };
+                mean(&|i| (profile[i] - next(i)).max(0.0))? - before
             }
-            (false, true) => {
-                let prev = |i: usize| if i > 0 { profile(i - 1) } else { 0.0 };
-                mean(&|i| (profile(i) - prev(i)).max(0.0))? + after
+            // The profile's rises: the kernels' far ends before the gaze.
+            [false, true] => {
+                let prev = |i: usize| if i > 0 { profile[i - 1] } else { 0.0 };
+                mean(&|i| (profile[i] - prev(i)).max(0.0))? + after
             }
-            (true, true) => return None,
+            [true, true] => return None,
         };
     }
     Some(point)
@@ -952,7 +974,7 @@ mod tests {
                 [16.0, 16.0],
             ] {
                 renderer.render(&[at], &mut heatmap).unwrap();
-                let point = gaze_point(&heatmap, HEATMAP, kernel).unwrap();
+                let point = gaze_point(&heatmap, HEATMAP, kernel, &mut [0.0; 2 * HEATMAP]).unwrap();
                 let expected = at.map(|c| c.floor() + 0.5);
                 assert!(
                     distance(point, expected) < 1e-4,
@@ -965,7 +987,7 @@ mod tests {
             renderer
                 .render(&[[5.2, 0.1], [6.7, 0.4], [5.9, 1.8]], &mut heatmap)
                 .unwrap();
-            let point = gaze_point(&heatmap, HEATMAP, kernel).unwrap();
+            let point = gaze_point(&heatmap, HEATMAP, kernel, &mut [0.0; 2 * HEATMAP]).unwrap();
             assert!(
                 (point[1] - (0.5 + 1.0 / 3.0)).abs() < 1e-4,
                 "kernel {kernel}: {point:?}"
