@@ -14,6 +14,7 @@
 use crate::experiment::{System, set_toml_key};
 use crate::report::analysis::followed_vessel;
 use crate::report::{DisplaySnapshot, Extras, TableII, TableIIRow};
+use crate::status::{read_status, status_path};
 use indicatif::{ProgressBar, ProgressStyle};
 use russ_core::latency::name_str;
 use russ_core::messages::{RobotState, ScanRequest, SimTruthHeader, VesselMaskHeader};
@@ -325,6 +326,8 @@ fn scan(
         ProgressStyle::with_template("{bar:32} {pos:>3}/{len} mm  {msg}")
             .map_err(|e| format!("progress style: {e}"))?,
     );
+    let status_file = status_path(&base.system.run_dir, domain.name());
+    let mut waiting = String::new();
     let mut seen = Seen::default();
     let deadline = started + Duration::from_secs_f64(args.max_seconds);
     let mut start_sent_at: Option<Instant> = None;
@@ -339,8 +342,13 @@ fn scan(
             ));
         }
         if Instant::now() > deadline {
+            let never_up = if start_sent_at.is_none() && !waiting.is_empty() {
+                format!(" (never started: waiting for {waiting})")
+            } else {
+                String::new()
+            };
             break Err(format!(
-                "the scan did not finish within {} s; see {}",
+                "the scan did not finish within {} s{never_up}; see {}",
                 args.max_seconds,
                 log.display()
             ));
@@ -368,7 +376,20 @@ fn scan(
         };
         let phase = ScanPhase::from_code(state.scan_state);
         let active = state.session_state == SessionState::CommandingActive.to_wire() as u8;
-        // Start the scan once the robot is commandable; ask again if the request was lost.
+        // Start the scan once the robot is commandable and every service is up (a scan begun
+        // while one still loads its model would run without it: the vessel maps, at nice 19,
+        // can take seconds on a busy machine); ask again if the request was lost.
+        if start_sent_at.is_none() {
+            waiting = match read_status(&status_file) {
+                Ok(status) if status.supervisor_pid == system.pid() => status.not_up().join(", "),
+                _ => "the supervisor's status".to_string(),
+            };
+        }
+        if !waiting.is_empty() {
+            bar.set_message(format!("waiting for {waiting}"));
+            std::thread::sleep(Duration::from_millis(50));
+            continue;
+        }
         if active
             && phase == Some(ScanPhase::Idle)
             && start_sent_at.is_none_or(|t| t.elapsed() > Duration::from_secs(2))

@@ -353,6 +353,11 @@ impl System {
         Ok(System { child })
     }
 
+    /// The process id of its `russ up` (the supervisor's, in the status file).
+    pub(crate) fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     pub(crate) fn exited(&mut self) -> Option<std::process::ExitStatus> {
         self.child.try_wait().ok().flatten()
     }

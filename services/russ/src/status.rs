@@ -29,6 +29,18 @@ pub struct SystemStatus {
     pub services: Vec<ServiceStatus>,
 }
 
+impl SystemStatus {
+    /// The services not yet up: those not running, and those running that have not beaten
+    /// once (a service beats only after it has opened its channels and loaded its models).
+    pub fn not_up(&self) -> Vec<&str> {
+        self.services
+            .iter()
+            .filter(|s| s.state != "running" || s.heartbeat_age_ms.is_none())
+            .map(|s| s.name.as_str())
+            .collect()
+    }
+}
+
 /// `<run_dir>/<domain>/status.json`
 pub fn status_path(run_dir: &str, domain: &str) -> PathBuf {
     Path::new(run_dir).join(domain).join("status.json")
@@ -87,4 +99,41 @@ pub fn format_status(s: &SystemStatus, supervisor_alive: bool) -> String {
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn service(name: &str, state: &str, heartbeat_age_ms: Option<u64>) -> ServiceStatus {
+        ServiceStatus {
+            name: name.into(),
+            pid: Some(1),
+            state: state.into(),
+            restarts: 0,
+            heartbeat_age_ms,
+            last_exit: None,
+        }
+    }
+
+    #[test]
+    fn a_service_is_up_only_once_it_runs_and_has_beaten() {
+        let status = SystemStatus {
+            supervisor_pid: 1,
+            domain: "d".into(),
+            config: "c".into(),
+            running: true,
+            services: vec![
+                service("segmenter", "running", Some(20)),
+                service("vessel-map", "running", None),
+                service("gaze", "backoff", Some(3000)),
+            ],
+        };
+        assert_eq!(status.not_up(), ["vessel-map", "gaze"]);
+        let up = SystemStatus {
+            services: vec![service("segmenter", "running", Some(0))],
+            ..status
+        };
+        assert!(up.not_up().is_empty());
+    }
 }
