@@ -365,6 +365,12 @@ pub struct DriftCorrectionParams {
     /// Largest move of the gaze centroid from one frame to the next that is still a fixation,
     /// px. Default 1.5 (a saccade moves it by several px a frame).
     pub max_step_px: f32,
+    /// Radius of the window that finds the centre of the votes' peak, px. Default 6 (3.6 mm):
+    /// one vessel's votes spread over its radius plus twice the landing points' spread, and a
+    /// narrower window stops off that blob's centre, by 1-2 px with a noisy tracker. Vessels
+    /// whose offsets lie closer than this (two vessels 3.6 mm apart) are taken as one, their
+    /// offsets averaged (docs/ARCHITECTURE.md, Gaze drift correction).
+    pub peak_window_px: f32,
     /// A window's gaze is moved by the offset found with the vessel maps of frames at least
     /// this many before its own. Default 6 (200 ms at 30 fps): time for the low-priority
     /// vessel-map service to make a map, so that which maps a window's offset includes does
@@ -386,6 +392,7 @@ impl Default for DriftCorrectionParams {
             confirm_fixations: 3,
             confirm_distance_px: 3.0,
             max_step_px: 1.5,
+            peak_window_px: 6.0,
             map_lag_frames: 6,
             map_wait_ms: 10,
         }
@@ -417,6 +424,12 @@ impl Validate for DriftCorrectionParams {
             32.0,
         );
         p.range(key(at, "max_step_px"), self.max_step_px, 0.1, 16.0);
+        p.range(
+            key(at, "peak_window_px"),
+            self.peak_window_px,
+            0.5,
+            self.max_offset_px.max(0.5),
+        );
         p.range(
             key(at, "map_lag_frames"),
             self.map_lag_frames,

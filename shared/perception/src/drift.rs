@@ -70,10 +70,6 @@ const FIXATION_SLOTS: usize = 30;
 /// leaves 25 waiting.
 const PENDING_OFFSETS: usize = 32;
 
-/// Radius of the mean-shift window that finds the centre of the votes' peak, px of the
-/// heatmap: about a vessel's radius plus the spread of landing points (1.5 mm).
-const MODE_WINDOW_PX: f32 = 2.5;
-
 /// How far from a vessel of its map a fixation may land and still count as predicted by the
 /// peak, px of the heatmap (1.5 mm): the landing points of fixations spread by about 0.8 mm
 /// about a vessel's centre, and the peak itself is off by a fraction of that, while a wrong peak
@@ -442,9 +438,10 @@ impl GazeDriftCorrector {
     }
 
     /// The votes' mode, in px of the heatmap: the prior-weighted peak, then mean shift with
-    /// the unweighted votes (a flat window of [`MODE_WINDOW_PX`]) to the centre of the
-    /// plateau it lies on (one vessel's votes are a disc of offsets; the prior alone would
-    /// pull the peak to the disc's edge nearest zero).
+    /// the unweighted votes (a flat window of `peak_window_px`) to the centre of the blob
+    /// it lies on (one vessel's votes are its cross-section spread by the fixations' landing
+    /// points; the prior alone would pull the peak to the blob's edge nearest zero, and a
+    /// window narrower than the blob stops off its centre).
     fn peak(&self) -> [f32; 2] {
         let r = self.radius;
         let w = (2 * r + 1) as usize;
@@ -454,7 +451,7 @@ impl GazeDriftCorrector {
             })
             .expect("at least one offset");
         let mut at = [(best % w) as f32, (best / w) as f32];
-        let h = MODE_WINDOW_PX * self.scale;
+        let h = self.params.peak_window_px * self.scale;
         for _ in 0..MODE_SHIFT_STEPS {
             let (mut sum, mut sx, mut sy) = (0.0f32, 0.0f32, 0.0f32);
             let (x0, x1) = (
@@ -797,6 +794,37 @@ mod tests {
     }
 
     #[test]
+    fn a_wide_spread_of_landing_points_still_gives_the_trackers_offset() {
+        // A noisy tracker's landing points spread 1.6 mm (2.7 px of a 38 mm, 64 px history)
+        // per axis about the vessel looked at, wider than the vessel (1.5 px): each fixation's
+        // votes are the vessel's disc about the tracker's offset plus its landing point.
+        let offset = [2.0, -1.3];
+        let centres = [[24.0, 20.0], [40.0, 46.0]];
+        let map = vessels(&centres, 3.0);
+        // Roughly normal, sd 2.7 px: the sum of four uniform jitters (sd 0.58) scaled.
+        let landing = |k: u64| (0..4).map(|i| jitter(k * 4 + i)).sum::<f32>() * 4.7;
+        let mut c =
+            GazeDriftCorrector::new(&DriftCorrectionParams::default(), HEATMAP, KERNEL, MAP)
+                .unwrap();
+        for seq in 0..600 {
+            let fixation = seq / 10;
+            let target = centres[usize::from(fixation % 4 == 3)];
+            let at = [
+                target[0] / 2.0 + landing(fixation) + offset[0],
+                target[1] / 2.0 + landing(fixation + 1000) + offset[1],
+            ];
+            c.observe_gaze(seq, &gaze(at)).unwrap();
+            c.observe_vessels(seq, &map).unwrap();
+        }
+        // A peak window of 2.5 px instead of the default stops 1.2 px off here.
+        let found = c.offset_px();
+        assert!(
+            distance(found, offset) < 0.5,
+            "found {found:?} for the tracker's {offset:?}"
+        );
+    }
+
+    #[test]
     fn without_vessel_maps_or_enough_fixations_the_gaze_is_not_moved() {
         let params = DriftCorrectionParams::default();
         let (c, seen, looked) = scan(&params, [3.0, 2.0], 300, false);
@@ -874,23 +902,24 @@ mod tests {
     fn a_mispredicted_fixation_restarts_the_confirmation() {
         let params = DriftCorrectionParams::default();
         let lag = params.map_lag_frames as usize;
-        // The tracker is 3 px right. The first fixation, on vessel A (10, 9), lands between A
-        // and vessel B (15, 9): B's offset (-2, 0) is the smaller and wins the first peak.
-        let ab = vessels(&[[20.0, 18.0], [30.0, 18.0]], 3.0);
-        // Then vessel C (10, 22), alone: that peak puts its first fixation frame at (15, 22),
-        // on no vessel, and the later ones there confirm the corrected peak (3, 0) only when
+        // The tracker is 5 px right. The first fixation, on vessel A (10, 9), lands between A
+        // and vessel B (19, 9): B's offset (-4, 0) is the smaller and wins the first peak (9 px
+        // from A's, beyond the peak window).
+        let ab = vessels(&[[20.0, 18.0], [38.0, 18.0]], 3.0);
+        // Then vessel C (10, 22), alone: that peak puts its first fixation frame at (19, 22),
+        // on no vessel, and the later ones there confirm the corrected peak (5, 0) only when
         // the gaze is back at A, a new place.
         let c_only = vessels(&[[20.0, 44.0]], 3.0);
         let mut c = GazeDriftCorrector::new(&params, HEATMAP, KERNEL, MAP).unwrap();
-        let mut offsets = fixate(&mut c, 0..10, [13.0, 9.0], &ab);
-        offsets.extend(fixate(&mut c, 10..20, [13.0, 22.0], &c_only));
-        offsets.extend(fixate(&mut c, 20..30, [13.0, 9.0], &ab));
+        let mut offsets = fixate(&mut c, 0..10, [15.0, 9.0], &ab);
+        offsets.extend(fixate(&mut c, 10..20, [15.0, 22.0], &c_only));
+        offsets.extend(fixate(&mut c, 20..30, [15.0, 9.0], &ab));
         assert!(c.counters().votes < u64::from(params.min_fixations));
         let first = offsets.iter().position(|o| *o != [0.0, 0.0]);
         // Frame 20 is the saccade back to A.
         assert_eq!(first, Some(21 + lag), "{offsets:?}");
         assert!(
-            distance(c.offset_px(), [3.0, 0.0]) < 0.3,
+            distance(c.offset_px(), [5.0, 0.0]) < 0.3,
             "{:?}",
             c.offset_px()
         );
