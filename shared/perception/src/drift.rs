@@ -795,9 +795,10 @@ mod tests {
 
     #[test]
     fn a_wide_spread_of_landing_points_still_gives_the_trackers_offset() {
-        // A noisy tracker's landing points spread 1.6 mm (2.7 px of a 38 mm, 64 px history)
-        // per axis about the vessel looked at, wider than the vessel (1.5 px): each fixation's
-        // votes are the vessel's disc about the tracker's offset plus its landing point.
+        // A noisy tracker's landing points spread 1.6 mm per axis about the vessel looked at,
+        // 2.7 px of the 64 px history of a 38 mm image and wider than a vessel's radius; here
+        // the same 2.7 px about vessels of 1.5 px. Each fixation's votes are the vessel's disc
+        // about the tracker's offset plus its landing point.
         let offset = [2.0, -1.3];
         let centres = [[24.0, 20.0], [40.0, 46.0]];
         let map = vessels(&centres, 3.0);
