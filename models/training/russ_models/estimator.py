@@ -46,21 +46,14 @@ VALID_MASS = 8.0
 # Mask mass (px at 64x64) at which a mask counts as present.
 MASK_MASS = 4.0
 EPS = 1e-6
-# Newest gaze heatmaps whose mean says which part of the followed masks is looked at (533 ms):
-# longer than the training operator's glances (250 +/- 80 ms) and most of `long-glances`
-# (380 +/- 110 ms, docs/ARCHITECTURE.md, Operator model), so that where the masks hold a vessel
-# and the branch beside it, a glance at the branch leaves both followed instead of moving
-# *followed* onto the branch, which the segmenter then segments alone (models/training/RUNS.md,
-# runs 20 and 31).
-HELD_FRAMES = 16
-# Level of that normalised mean above which a pixel is the gaze's core (the kernel's core, and
-# every place the gaze spent more than about a sixth of the time on the place it spent most on).
-HELD_LEVEL = 0.15
+# Level of the normalised recent gaze map above which a pixel is the gaze's core (the kernel's
+# core, about 5 px across at 64x64): the followed masks' part connected to it is looked at.
+NEAR_LEVEL = 0.3
 # Geodesic reach of the followed vessel's part under the gaze (px at 64x64): a lumen is at most
 # 3.3 mm across (shared/sim/DATASET.md), 6 px at 0.6 mm per px, and a segmenter's mask and the
 # union of the newest masks of a moving vessel are wider.
 COMPONENT_REACH_64 = 8
-# Share of that gaze on or next to the followed masks from which the gaze counts as wholly
+# Share of the recent gaze on or next to the followed masks from which the gaze counts as wholly
 # on them (and *followed* is wholly their part under it). Over fixations on the intended vessel
 # that share is 0.99 at the median with the training operator, 0.97 with the noisy tracker, but
 # under 0.87 and 0.66 in a tenth of the frames (the tracker's jitter); taken as a plain
@@ -175,9 +168,8 @@ class IntentionEstimator(nn.Module):
         followed = masks[:, -MASK_FRAMES:].amax(dim=1, keepdim=True)
         # Where the followed masks hold more than one vessel (a segmenter that was given two,
         # or one vessel and the branch that splits off it), the gaze says which one is
-        # followed: the masks' connected part under the core of the gaze of the newest
-        # `HELD_FRAMES` (a core on no mask pixel, the gaze beside the vessels: the masks' part
-        # near the core), in
+        # followed: the masks' connected part under the core of the recent gaze (a core on no
+        # mask pixel, the gaze beside the vessels: the masks' part near the core), in
         # proportion to how much of that gaze is on or next to the masks, wholly from
         # `ON_FULL` on (none during a glance or a blink, which then leave the whole mask).
         # Without this a mask of two vessels is a fixed point: attention on both makes the
@@ -185,14 +177,13 @@ class IntentionEstimator(nn.Module):
         # branch that splits off the followed vessel until the branch is far from it.
         r = self.radii[-1]
         present = (followed > 0).float()
-        held = gaze[:, -HELD_FRAMES:].mean(dim=1, keepdim=True)
-        core = (normalised(held) > HELD_LEVEL).float()
+        core = (normalised(recent) > NEAR_LEVEL).float()
         seed = present * core
         looked = component(seed, present, self.reach)
         seeded = torch.clamp(seed.sum(dim=(2, 3), keepdim=True) / self.area, 0.0, 1.0)
         near = seeded * looked + (1.0 - seeded) * dilate(core, r)
-        on = (held * dilate(followed, r)).sum(dim=(2, 3), keepdim=True) \
-            / (held.sum(dim=(2, 3), keepdim=True) + EPS)
+        on = (recent * dilate(followed, r)).sum(dim=(2, 3), keepdim=True) \
+            / (recent.sum(dim=(2, 3), keepdim=True) + EPS)
         on = torch.clamp(on / ON_FULL, 0.0, 1.0)
         followed = followed * (on * near + (1.0 - on))
         dwelt = gaze.mean(dim=1, keepdim=True)
