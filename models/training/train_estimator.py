@@ -47,8 +47,6 @@ from train_segmenter import RUNS, dice_loss, dice_score
 FPS = 30.0
 # Mask history kinds and how often each is drawn.
 KINDS = {PERFECT: 0.3, LAGGING: 0.25, BLANK: 0.1, PERTURBED: 0.15, IMPERFECT: 0.1, GLANCED: 0.1}
-# Loss difference (BCE + Dice) that makes one hypothesis e times more right than another.
-GATE_TEMPERATURE = 0.05
 # Frames after a glance that still count as its event window.
 EVENT_TAIL_FRAMES = 20
 
@@ -115,13 +113,15 @@ def attention_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return bce + dice
 
 
-def gate_loss(weights: torch.Tensor, maps: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def gate_loss(weights: torch.Tensor, maps: torch.Tensor, target: torch.Tensor, temperature: float
+              ) -> torch.Tensor:
     """Cross-entropy of the gate's weights against the hypotheses' own fit to the target (a
-    softmax of their negative losses, temperature `GATE_TEMPERATURE`): a direct signal for the
-    gate, whose softmax otherwise saturates on the hypothesis right most often (the dwell) and
-    stops learning the rarer cases where another is right."""
+    softmax of their negative losses at `temperature`, the loss difference, BCE + Dice, that makes
+    one hypothesis e times more right than another): a direct signal for the gate, whose softmax
+    otherwise saturates on the hypothesis right most often (the dwell) and stops learning the
+    rarer cases where another is right."""
     with torch.no_grad():
-        fit = torch.softmax(-attention_loss(maps, target) / GATE_TEMPERATURE, dim=1)
+        fit = torch.softmax(-attention_loss(maps, target) / temperature, dim=1)
     return -(fit * torch.log(weights + 1e-6)).sum(dim=1).mean()
 
 
@@ -200,11 +200,14 @@ def follow_stats(rec: recordings.Recording, attended: list[int]) -> tuple[int, i
 
 
 def closed_loop(est, seg, recs: list[recordings.Recording], rng: np.random.Generator, every: int,
-                baselines: bool = True) -> dict[str, list[float]]:
+                baselines: bool = True, trace=None) -> dict[str, list[float]]:
     """Runs the recordings side by side (one batch row each), each as the live system does; Dice
     per scored frame (every `every`-th with the intended vessel in view) of the segmenter given
     the estimated attention and, with `baselines`, the raw gaze heatmap and the pseudo heatmap of
-    the intended vessel. A recording that has ended keeps running on blank frames, unscored."""
+    the intended vessel. A recording that has ended keeps running on blank frames, unscored.
+    `trace(t, gaze, weights, maps, attention, masks)`, if given, sees every frame's tensors (the
+    gaze [B, 64, 64], the gate's weights [B, 3], the hypotheses' maps [B, 3, 64, 64], the
+    attention [B, 1, 128, 128] and the segmenter's masks [B, 128, 128])."""
     n = len(recs)
     gaze_ring = torch.zeros(n, 1, HISTORY_FRAMES, HISTORY_SIZE, HISTORY_SIZE)
     mask_ring = torch.zeros_like(gaze_ring)
@@ -224,8 +227,11 @@ def closed_loop(est, seg, recs: list[recordings.Recording], rng: np.random.Gener
             mask_ring = torch.roll(mask_ring, -1, dims=2)
             gaze_ring[:, 0, -1] = gaze
             mask_ring[:, 0, -1] = previous_masks
-            attention = recordings.upsample(est(gaze_ring, mask_ring))
+            weights, maps = est.parts(gaze_ring, mask_ring)
+            attention = recordings.upsample(estimator.combine(weights, maps))
             masks = seg(images, attention)[:, 0]
+            if trace is not None:
+                trace(t, gaze, weights, maps, attention, masks)
             for i, (rec, on) in enumerate(zip(recs, live)):
                 if on:
                     attended[i].append(attended_vessel(rec, t, attention[i, 0].numpy()))
@@ -289,6 +295,12 @@ def main() -> None:
     parser.add_argument("--val-every", type=int, default=2, help="score every n-th frame of the closed loop")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--gate-loss", type=float, default=1.0, help="weight of the gate's own loss")
+    parser.add_argument("--gate-temperature", type=float, default=0.05,
+                        help="loss difference that makes one hypothesis e times more right than another in "
+                             "the gate's target (lower: the target is nearer the best hypothesis alone)")
+    parser.add_argument("--gate-temperature-end", type=float,
+                        help="the gate temperature at the last step, reached geometrically from --gate-temperature "
+                             "(default: constant); a low one from the start starves all but one hypothesis")
     parser.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (cosine decay to 1/20)")
     parser.add_argument("--steps", type=int, default=2500, help="training steps")
     parser.add_argument("--select-every", type=int, default=500, help="steps between selection checks")
@@ -345,13 +357,18 @@ def main() -> None:
         if dice > best["dice"]:
             best.update(dice=dice, state=copy.deepcopy(est.state_dict()), step=step)
 
+    def gate_temperature(step: int) -> float:
+        end = args.gate_temperature if args.gate_temperature_end is None else args.gate_temperature_end
+        return args.gate_temperature * (end / args.gate_temperature) ** (step / args.steps)
+
     steps, losses = 0, []
     while steps < args.steps and minutes() < args.max_minutes:
         chosen = rng.choice(len(pairs), size=args.batch, replace=False, p=weights)
         gaze, masks, attention = batch(train_recs, [pairs[i] for i in chosen], rng)
         weights_, maps = est.parts(gaze, masks)
-        pred = (maps * weights_[:, :, None, None]).sum(dim=1, keepdim=True)
-        loss = attention_loss(pred, attention).mean() + args.gate_loss * gate_loss(weights_, maps, attention)
+        pred = estimator.combine(weights_, maps)
+        gate = gate_loss(weights_, maps, attention, gate_temperature(steps))
+        loss = attention_loss(pred, attention).mean() + args.gate_loss * gate
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -372,10 +389,13 @@ def main() -> None:
 
     scores = validate(est, seg, val_recs, args.val_every)
     print(f"held-out closed loop: {describe(scores)}; {follows(scores)}  {minutes():.1f} min", flush=True)
+    temperature = f"{args.gate_temperature:g}" + (
+        "" if args.gate_temperature_end is None else f" to {args.gate_temperature_end:g}")
     notes = (f"gated: followed / looked at / dwelt on, chosen by a temporal gate; {steps} steps of batch "
              f"{args.batch}{stopped}, BCE+soft Dice against the pseudo attention of the committed vessel "
              f"(switch committed {args.commit_ms:.0f} ms after the gaze reached the new vessel), Adam lr {args.lr} "
-             f"cosine; exported: the weights at step {best['step']}, the best of the selection checks (every "
+             f"cosine, gate loss x{args.gate_loss:g} at temperature {temperature}; exported: the weights at step "
+             f"{best['step']}, the best of the selection checks (every "
              f"{args.select_every} steps, closed loop on {len(select_recs)} recordings of {args.select.name}, "
              f"Dice {best['dice']:.3f}); seed {args.seed}, {train_minutes:.1f} min on {args.threads} CPU threads "
              f"(with loading and selection); {len(train_recs)} recordings of volunteers 0-{held[0] - 1}, "

@@ -199,8 +199,12 @@ class IntentionEstimator(nn.Module):
         return self.gate(self.evidence(gaze, masks)), self.hypotheses(gaze, masks)
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
-        w, maps = self.parts(gaze_history, mask_history)
-        return (maps * w[:, :, None, None]).sum(dim=1, keepdim=True)
+        return combine(*self.parts(gaze_history, mask_history))
+
+
+def combine(weights: torch.Tensor, maps: torch.Tensor) -> torch.Tensor:
+    """The attention [B, 1, H, W]: the hypotheses' maps [B, 3, H, W] weighted by the gate's [B, 3]."""
+    return (maps * weights[:, :, None, None]).sum(dim=1, keepdim=True)
 
 
 def lite() -> IntentionEstimator:
