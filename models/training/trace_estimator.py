@@ -10,8 +10,8 @@ v005 r13 switch goes wrong"); `russ eval estimator` says *that* it does, from th
 
 The closed loop is train_estimator.py's (the recording's own gaze, the served segmenter), so
 frames are the recording's and the gaze is the training operator's as recorded. `--weights` is a
-`runs/*.pt` of train_estimator.py or an exported estimator-lite ONNX file, whose weights are
-read back from its initializers and checked against ONNX Runtime before anything is traced.
+`runs/*.pt` of train_estimator.py or an exported estimator-lite ONNX file
+(russ_models.export.read_estimator_lite).
 """
 
 import argparse
@@ -20,49 +20,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import onnx
-import onnxruntime as ort
 import torch
-from onnx import numpy_helper
 
-from russ_models import estimator, recordings, served
-from russ_models.export import EXPORT_TOLERANCE, Tensor, fixture_inputs
+from russ_models import recordings, served
+from russ_models.export import read_estimator_lite
 from train_estimator import attended_vessel, closed_loop
 
 COLUMNS = ("frame", "intention", "gaze_target", "gaze_on", "followed_on", "looked_at_on", "dwelt_on_on",
            "w_followed", "w_looked_at", "w_dwelt_on", "attention_on", "segmented")
-
-
-def lite_from_onnx(path: Path) -> estimator.IntentionEstimator:
-    """The lite estimator with the weights of an exported ONNX file. The export keeps parameters
-    under their state-dict names but folds `recent_logits` into its softmax, a [1, 8, 1, 1]
-    constant; its logarithm gives the same softmax back. Checked against ONNX Runtime on the
-    fixture inputs: a file of another architecture fails here, not in a misleading trace."""
-    est = estimator.lite()
-    state = est.state_dict()
-    arrays = {init.name: numpy_helper.to_array(init) for init in onnx.load(str(path)).graph.initializer}
-    missing = [name for name in state if name != "recent_logits" and name not in arrays]
-    recent = [a for name, a in arrays.items() if name not in state and a.shape == (1, estimator.RECENT_FRAMES, 1, 1)]
-    problems = ([f"{len(missing)} of its {len(state) - 1} parameters missing, the first {missing[0]}"] if missing
-                else []) + ([f"{len(recent)} folded recent-frame weights, not 1"] if len(recent) != 1 else [])
-    if problems:
-        raise SystemExit(f"{path}: not an estimator-lite export: {'; '.join(problems)}")
-    for name in state:
-        state[name] = torch.from_numpy(np.log(recent[0].reshape(-1)).copy() if name == "recent_logits"
-                                       else arrays[name].copy()).reshape(state[name].shape)
-    est.load_state_dict(state)
-    est.eval()
-    specs = [Tensor("gaze_history", (1, 1, est.frames, est.size, est.size)),
-             Tensor("mask_history", (1, 1, est.frames, est.size, est.size))]
-    gaze, masks = (x.astype(np.float32) / 255.0 for x in fixture_inputs(specs))
-    masks = (masks > 0.5).astype(np.float32)
-    expected = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(
-        None, {"gaze_history": gaze, "mask_history": masks})[0]
-    with torch.no_grad():
-        diff = float(np.abs(est(torch.from_numpy(gaze), torch.from_numpy(masks)).numpy() - expected).max())
-    if diff > EXPORT_TOLERANCE:
-        raise SystemExit(f"{path}: weights read back differ from ONNX Runtime by {diff:.2e}")
-    return est
 
 
 def main() -> None:
@@ -77,12 +42,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    if args.weights.suffix == ".onnx":
-        est = lite_from_onnx(args.weights)
-    else:
-        est = estimator.lite()
-        est.load_state_dict(torch.load(args.weights, weights_only=True))
-        est.eval()
+    est = read_estimator_lite(args.weights)
     recs = [rec for rec in recordings.load_recordings(args.data, {args.volunteer}) if rec.index == args.recording]
     if not recs:
         raise SystemExit(f"{args.data}: volunteer {args.volunteer} has no recording {args.recording}")

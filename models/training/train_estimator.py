@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from russ_models import data, estimator, recordings, served
-from russ_models.export import Entry, Tensor, export
+from russ_models.export import Entry, Tensor, export, read_estimator_lite
 from russ_models.heatmap import pseudo_heatmap
 from russ_models.recordings import (BLANK, GLANCED, HISTORY_FRAMES, HISTORY_SIZE, IMPERFECT, LAG_FRAMES,
                                    LAGGING, PERFECT, PERTURBED)
@@ -309,7 +309,8 @@ def main() -> None:
                         help="stop training after this many minutes from the start")
     parser.add_argument("--threads", type=int, default=2, help="torch and ONNX Runtime threads")
     parser.add_argument("--evaluate", type=Path,
-                        help="only run the held-out closed loop of these weights (a runs/*.pt), no training")
+                        help="only run the held-out closed loop of these weights (a runs/*.pt or an exported "
+                             ".onnx), no training")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -324,8 +325,7 @@ def main() -> None:
     held = data.holdout_volunteers(volunteers)
     val_recs = recordings.load_recordings(args.sim, set(held), args.val_recordings_per_sweep)
     if args.evaluate:
-        est = estimator.lite()
-        est.load_state_dict(torch.load(args.evaluate, weights_only=True))
+        est = read_estimator_lite(args.evaluate)
         scores = validate(est, seg, val_recs, args.val_every)
         print(f"{args.evaluate}: held-out closed loop: {describe(scores)}; {follows(scores)}", flush=True)
         return

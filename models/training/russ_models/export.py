@@ -16,8 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+import onnx.numpy_helper
 import onnxruntime as ort
 import torch
+
+from . import estimator
 
 MODELS_DIR = Path(__file__).resolve().parents[2]
 MANIFEST = MODELS_DIR / "manifest.toml"
@@ -181,3 +184,39 @@ def write_manifest_entry(entry: Entry, path: Path) -> None:
         lines.append("outputs = [\n" + "".join(f"    {_tensor_toml(x)},\n" for x in m["outputs"]) + "]")
         lines.append("")
     MANIFEST.write_text("\n".join(lines))
+
+
+def read_estimator_lite(path: Path) -> estimator.IntentionEstimator:
+    """The lite estimator, in eval mode, with the weights of a train_estimator.py checkpoint
+    (`.pt`) or of an exported ONNX file. The export keeps parameters under their state-dict names
+    but folds `recent_logits` into its softmax, a [1, 8, 1, 1] constant; its logarithm gives the
+    same softmax back. Checked against ONNX Runtime on the fixture inputs: a file of another
+    architecture fails here, not in a misleading score or trace."""
+    est = estimator.lite()
+    if path.suffix != ".onnx":
+        est.load_state_dict(torch.load(path, weights_only=True))
+        return est.eval()
+    state = est.state_dict()
+    arrays = {init.name: onnx.numpy_helper.to_array(init) for init in onnx.load(str(path)).graph.initializer}
+    missing = [name for name in state if name != "recent_logits" and name not in arrays]
+    recent = [a for name, a in arrays.items() if name not in state and a.shape == (1, estimator.RECENT_FRAMES, 1, 1)]
+    problems = ([f"{len(missing)} of its {len(state) - 1} parameters missing, the first {missing[0]}"] if missing
+                else []) + ([f"{len(recent)} folded recent-frame weights, not 1"] if len(recent) != 1 else [])
+    if problems:
+        raise SystemExit(f"{path}: not an estimator-lite export: {'; '.join(problems)}")
+    for name in state:
+        state[name] = torch.from_numpy(np.log(recent[0].reshape(-1)).copy() if name == "recent_logits"
+                                       else arrays[name].copy()).reshape(state[name].shape)
+    est.load_state_dict(state)
+    est.eval()
+    specs = [Tensor("gaze_history", (1, 1, est.frames, est.size, est.size)),
+             Tensor("mask_history", (1, 1, est.frames, est.size, est.size))]
+    gaze, masks = (x.astype(np.float32) / 255.0 for x in fixture_inputs(specs))
+    masks = (masks > 0.5).astype(np.float32)
+    expected = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(
+        None, {"gaze_history": gaze, "mask_history": masks})[0]
+    with torch.no_grad():
+        diff = float(np.abs(est(torch.from_numpy(gaze), torch.from_numpy(masks)).numpy() - expected).max())
+    if diff > EXPORT_TOLERANCE:
+        raise SystemExit(f"{path}: weights read back differ from ONNX Runtime by {diff:.2e}")
+    return est
