@@ -25,6 +25,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 const ACTIVE: u8 = 4;
+/// The rig's FRI send period (see `Rig::start`), and the controller's cycle with it.
+const SEND_PERIOD_MS: u32 = 5;
 const GOOD: u8 = 2;
 
 /// robot-sim and the controller, each configured to talk to the proxy.
@@ -35,6 +37,8 @@ struct Rig {
     link: LossyLink,
     ipc: Ipc,
     watch: Watch,
+    /// How each end's loop is scheduled, as it said at start (for failure messages).
+    scheduling: String,
 }
 
 /// The newest robot state the controller published, and the newest link health of each side.
@@ -119,12 +123,20 @@ impl Rig {
         let (client, robot) = (free_udp_port(), free_udp_port());
         let at = |port| SocketAddr::from(([127, 0, 0, 1], port));
         let link = LossyLink::start(at(robot), at(client), seed);
-        // The controller on SCHED_FIFO where permitted, as in the running system: what is
-        // graded here is the link, not how a debug build on the normal scheduler of a shared
-        // 2-core host keeps its 1 ms schedule.
+        // The controller on SCHED_FIFO where permitted, as in the running system, and the
+        // session at SEND_PERIOD_MS: what is graded here is the link, not how a debug build
+        // keeps a 1 ms schedule on a shared 2-core host (on the normal scheduler, where
+        // SCHED_FIFO is not permitted, it stalls for 10 to 30 ms every second or so, and at
+        // 1 ms each such stall is 10 to 30 missing replies, most of a FAIR window). FRI's
+        // grading, refusals and recovery are per message and the same at any send period; the
+        // 1 ms schedule under load is what `russ bench` measures.
         let scan = "autostart_scan = true\nrealtime = \"prefer\"";
-        let robot_config = fri_link_config(link.client_face.port(), robot, scan, "");
-        let client_config = fri_link_config(client, link.robot_face.port(), scan, "");
+        let session = format!(
+            "send_period_ms = {SEND_PERIOD_MS}\n\n[robot.control]\ncycle_s = {}",
+            f64::from(SEND_PERIOD_MS) * 1e-3
+        );
+        let robot_config = fri_link_config(link.client_face.port(), robot, scan, &session);
+        let client_config = fri_link_config(client, link.robot_face.port(), scan, &session);
         let domain = unique_domain(tag);
         let spawn = |config: &tempfile::NamedTempFile, name: &str| {
             let mut cmd = Command::new(bin(name));
@@ -154,10 +166,17 @@ impl Rig {
             link,
             ipc,
             watch,
+            scheduling: String::new(),
         };
         rig.wait_until(Duration::from_secs(20), "COMMANDING_ACTIVE at start", |w| {
             w.state.is_some_and(|s| s.session_state == ACTIVE)
         });
+        rig.scheduling = [&rig.robot_sim, &rig.controller]
+            .iter()
+            .flat_map(|peer| peer.lines_so_far())
+            .filter(|l| l.contains("scheduler") || l.contains("SCHED_FIFO"))
+            .collect::<Vec<_>>()
+            .join("; ");
         rig
     }
 
@@ -240,7 +259,8 @@ impl Rig {
             if share >= 0.8 {
                 return phase.tally;
             }
-            // A stall of 12 ms alone makes 12 bad replies, most of a FAIR window (16).
+            // Up to 12 bad replies beyond those the fault explains cannot by themselves make
+            // a FAIR window (16): the fault had its part in the drop.
             let explained = phase.tally.affected() + 12;
             assert!(
                 phase.bad_replies > explained,
@@ -256,7 +276,9 @@ impl Rig {
         }
         panic!(
             "{what}: the host stalled in each of three tries (share, bad replies, datagrams the \
-             fault touched): {phases:?}"
+             fault touched): {phases:?}; {}; {}",
+            self.watch.replies(),
+            self.scheduling
         );
     }
 
@@ -327,7 +349,7 @@ fn summary_number(summary: &str, key: &str) -> u64 {
 fn damaged_foreign_duplicated_and_reordered_datagrams_are_refused_and_commanding_goes_on() {
     let _one = ONE_RIG.lock().unwrap_or_else(|e| e.into_inner());
     let mut rig = Rig::start("lossy", 1);
-    let p = 0.03;
+    let p = 0.05;
     let phase = Duration::from_millis(1500);
     let cases: [Case; 7] = [
         (
@@ -451,13 +473,13 @@ fn damaged_foreign_duplicated_and_reordered_datagrams_are_refused_and_commanding
 fn loss_bursts_and_late_replies_grade_the_link_as_fri_does_and_commanding_resumes() {
     let _one = ONE_RIG.lock().unwrap_or_else(|e| e.into_inner());
     let mut rig = Rig::start("lossy", 2);
-    // 1 % each way: bad replies stay far below the FAIR grade, and commanding goes on.
+    // 2 % each way: bad replies stay far below the FAIR grade, and commanding goes on.
     for direction in [Direction::ToClient, Direction::ToRobot] {
         let faults = Faults {
-            drop: 0.01,
+            drop: 0.02,
             ..Faults::default()
         };
-        let what = format!("1 % loss {direction:?}");
+        let what = format!("2 % loss {direction:?}");
         let tally = rig.commanding_through(&what, direction, faults, Duration::from_secs(3));
         assert!(tally.dropped > 0, "{what}: {tally:?}");
     }
@@ -472,7 +494,7 @@ fn loss_bursts_and_late_replies_grade_the_link_as_fri_does_and_commanding_resume
         Duration::from_secs(3),
     );
     assert!(
-        ten.bad_replies >= ten.tally.dropped && ten.tally.dropped > 100,
+        ten.bad_replies >= ten.tally.dropped && ten.tally.dropped > 30,
         "10 % reply loss: {} bad replies for {:?}",
         ten.bad_replies,
         ten.tally
@@ -485,7 +507,7 @@ fn loss_bursts_and_late_replies_grade_the_link_as_fri_does_and_commanding_resume
     // late (the rig's deadline is 20 ms): each makes 32 or more of the last 64 replies bad,
     // POOR, and the robot ends commanding; once the link is clean it commands again.
     let bursts = Faults {
-        burst_every: 1000,
+        burst_every: 200,
         burst_len: 100,
         ..Faults::default()
     };
