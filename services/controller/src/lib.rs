@@ -295,6 +295,8 @@ pub struct ControlCycle {
     gaze: GazePresence,
     /// `robot.controller.on_gaze_silence = "pause"`.
     pause_in_gaze_silence: bool,
+    /// The control law's cycle (`robot.control.cycle_s`), ms: the send period it may command.
+    cycle_ms: f64,
 }
 
 /// What one fresh message allows the controller to do.
@@ -313,6 +315,7 @@ impl ControlCycle {
     pub fn new(params: ControlParams) -> Self {
         ControlCycle {
             session: ClientSession::new(),
+            cycle_ms: params.cycle_s * 1e3,
             vision_max_age_ns: (params.vision_max_age_ms * 1e6) as u64,
             controller: Controller::new(params),
             mask: None,
@@ -507,6 +510,16 @@ impl ControlCycle {
         received_ns: u64,
         out: &mut FriBuffer,
     ) -> Result<CycleOutput, CycleError> {
+        let action = match Self::action(message) {
+            // Each step of the law and of its guards is sized for one cycle: on a robot that
+            // sends at another period they would be as many times too fast (or too slow) as the
+            // periods differ, so the arm is only kept where it is.
+            CycleAction::Control(measured) if self.send_period_differs(message) => {
+                self.note(LinkCondition::SendPeriodMismatch, None);
+                CycleAction::Observe(measured.joint_position_rad, measured.session_state)
+            }
+            action => action,
+        };
         let paused = self.pause_in_gaze_silence
             && self.gaze.silent != 0
             && self.controller.phase() == ScanPhase::Scan;
@@ -517,7 +530,6 @@ impl ControlCycle {
         let vision = self.mask.as_ref().map(|m| &m.vision).filter(|_| !paused);
         let fresh_vision = vision
             .is_some_and(|v| received_ns.saturating_sub(v.capture_ns) <= self.vision_max_age_ns);
-        let action = Self::action(message);
         let command = match action {
             CycleAction::Silent => None,
             CycleAction::Control(measured) => {
@@ -607,6 +619,15 @@ impl ControlCycle {
             // Monitoring without joints: nothing is followed, repeat what was sent.
             (_, None, _) => CycleAction::Hold(LinkCondition::NoMeasuredJoints),
         }
+    }
+
+    /// The robot announces a send period other than the control cycle (one it does not
+    /// announce is taken as the configured one).
+    fn send_period_differs(&self, message: &MonitoringMessage) -> bool {
+        message
+            .connection_info
+            .and_then(|c| c.send_period_ms)
+            .is_some_and(|ms| (f64::from(ms) - self.cycle_ms).abs() > 1e-6)
     }
 
     /// Repeats the last command under `condition` (nothing before the first one).

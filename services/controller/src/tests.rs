@@ -387,6 +387,45 @@ fn scan_requests_start_and_stop_a_scan() {
 }
 
 #[test]
+fn a_robot_sending_at_another_period_than_the_control_cycle_is_held_still_and_counted() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    let active_at = |sequence: u32, period_ms: u32| {
+        let mut message = full_message(sequence, SessionState::CommandingActive, &HOME);
+        message.connection_info.as_mut().unwrap().send_period_ms = Some(period_ms);
+        encode(&message)
+    };
+    cycle.request(ScanRequest::START);
+    for sequence in 1..=50 {
+        let bytes = active_at(sequence, 2);
+        let output = cycle
+            .on_datagram(&bytes, u64::from(sequence) * MS, &mut out)
+            .unwrap();
+        assert_eq!(reply_joints(&output, &out), Some(Some(HOME)));
+        assert!(!cycle.is_commanding());
+    }
+    assert_eq!(
+        cycle.conditions().get(LinkCondition::SendPeriodMismatch),
+        50
+    );
+    // At the control cycle's period (1 ms) the approach moves the probe towards the skin.
+    let mut commands = Vec::new();
+    for sequence in 51..=100 {
+        let bytes = active_at(sequence, 1);
+        let output = cycle
+            .on_datagram(&bytes, u64::from(sequence) * MS, &mut out)
+            .unwrap();
+        assert!(cycle.is_commanding());
+        commands.push(reply_joints(&output, &out).flatten().unwrap());
+    }
+    assert_ne!(commands.last(), Some(&HOME));
+    assert_eq!(
+        cycle.conditions().get(LinkCondition::SendPeriodMismatch),
+        50
+    );
+}
+
+#[test]
 fn loop_stats_report_receive_to_send_period_and_jitter() {
     let mut stats = LoopStats::new(MS);
     for i in 0..100 {

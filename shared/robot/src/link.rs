@@ -42,11 +42,14 @@ pub enum LinkCondition {
     NoCommandedJoints,
     /// A new robot session (sequence counter restarted): the client re-synchronised.
     RobotSessionRestart,
+    /// The robot sends at another period than the client's control cycle: the client stands
+    /// the arm still (commands the measured joints) instead of running the control law.
+    SendPeriodMismatch,
 }
 
 impl LinkCondition {
     /// Every condition, in the order of its slot in [`LinkConditionCounts`].
-    pub const ALL: [LinkCondition; 15] = [
+    pub const ALL: [LinkCondition; 16] = [
         LinkCondition::ForeignSender,
         LinkCondition::Oversize,
         LinkCondition::Truncated,
@@ -62,6 +65,7 @@ impl LinkCondition {
         LinkCondition::NonFiniteMeasurement,
         LinkCondition::NoCommandedJoints,
         LinkCondition::RobotSessionRestart,
+        LinkCondition::SendPeriodMismatch,
     ];
 
     /// The slot of this condition.
@@ -87,6 +91,7 @@ impl LinkCondition {
             LinkCondition::NonFiniteMeasurement => "non-finite measurement",
             LinkCondition::NoCommandedJoints => "no commanded joints",
             LinkCondition::RobotSessionRestart => "robot session restart",
+            LinkCondition::SendPeriodMismatch => "send period mismatch",
         }
     }
 
