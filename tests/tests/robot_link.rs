@@ -172,6 +172,49 @@ fn autostart_regulates_the_contact_force_to_the_set_point() {
 }
 
 #[test]
+fn a_robot_sending_every_2_ms_to_a_1_ms_controller_is_kept_still_and_the_mismatch_counted() {
+    // One config for both ends: robot-sim sends every 2 ms, the controller's law keeps its
+    // default 1 ms cycle.
+    let (client, robot) = (free_udp_port(), free_udp_port());
+    let config = fri_link_config(client, robot, "autostart_scan = true", "send_period_ms = 2");
+    let domain = unique_domain("period");
+    let robot_sim = spawn(&config, &domain, "russ-robot-sim");
+    let controller = spawn(&config, &domain, "russ-controller");
+    let ipc = Ipc::open("robot-link-test", &Domain::new(&domain).expect("domain")).expect("node");
+    let states = ipc
+        .value_subscriber::<channels::RobotStates>()
+        .expect("states");
+    let first = wait_for_state(&states, Duration::from_secs(15), "COMMANDING_ACTIVE", |s| {
+        s.session_state == ACTIVE
+    });
+    // Commanding for 2 s, in which the approach alone would move the probe about 10 mm.
+    let mut seen = 0;
+    let end = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < end {
+        while let Some(s) = states.receive().expect("state") {
+            assert_eq!(s.session_state, ACTIVE, "the session left commanding");
+            let moved = (0..7)
+                .map(|j| (s.measured_q_rad[j] - first.measured_q_rad[j]).abs())
+                .fold(0.0, f64::max);
+            assert!(moved < 1e-9, "joint moved {moved} rad while commanding");
+            assert_eq!(phase(&s), phase(&first), "the scan advanced");
+            seen += 1;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(seen > 500, "{seen} states in 2 s at 2 ms");
+    wait_link_health(&domain, LinkHealth::CLIENT, Duration::from_secs(3), |c| {
+        c.get(LinkCondition::SendPeriodMismatch) > 500
+    });
+    controller.expect_line(Duration::from_secs(1), "the mismatch named", |l| {
+        l.contains(
+            "first send period mismatch (the robot sends every 2 ms, robot.control.cycle_s is 1 ms",
+        )
+    });
+    assert!(largest_command_step(&robot_sim) < 1e-6);
+}
+
+#[test]
 fn a_stalled_controller_loses_the_session_and_recovers_without_a_command_jump() {
     let mut rig = Rig::start("stall", true);
     let ipc = rig.ipc();

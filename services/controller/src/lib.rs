@@ -297,6 +297,8 @@ pub struct ControlCycle {
     pause_in_gaze_silence: bool,
     /// The control law's cycle (`robot.control.cycle_s`), ms: the send period it may command.
     cycle_ms: f64,
+    /// The first send period the robot announced that differed from `cycle_ms`.
+    mismatched_period_ms: Option<u32>,
 }
 
 /// What one fresh message allows the controller to do.
@@ -316,6 +318,7 @@ impl ControlCycle {
         ControlCycle {
             session: ClientSession::new(),
             cycle_ms: params.cycle_s * 1e3,
+            mismatched_period_ms: None,
             vision_max_age_ns: (params.vision_max_age_ms * 1e6) as u64,
             controller: Controller::new(params),
             mask: None,
@@ -514,7 +517,8 @@ impl ControlCycle {
             // Each step of the law and of its guards is sized for one cycle: on a robot that
             // sends at another period they would be as many times too fast (or too slow) as the
             // periods differ, so the arm is only kept where it is.
-            CycleAction::Control(measured) if self.send_period_differs(message) => {
+            CycleAction::Control(measured) if let Some(ms) = self.differing_period(message) => {
+                self.mismatched_period_ms.get_or_insert(ms);
                 self.note(LinkCondition::SendPeriodMismatch, None);
                 CycleAction::Observe(measured.joint_position_rad, measured.session_state)
             }
@@ -621,13 +625,18 @@ impl ControlCycle {
         }
     }
 
-    /// The robot announces a send period other than the control cycle (one it does not
-    /// announce is taken as the configured one).
-    fn send_period_differs(&self, message: &MonitoringMessage) -> bool {
+    /// The send period the robot announces, ms, where it is not the control cycle (one it
+    /// does not announce is taken as the configured one).
+    fn differing_period(&self, message: &MonitoringMessage) -> Option<u32> {
         message
             .connection_info
             .and_then(|c| c.send_period_ms)
-            .is_some_and(|ms| (f64::from(ms) - self.cycle_ms).abs() > 1e-6)
+            .filter(|&ms| (f64::from(ms) - self.cycle_ms).abs() > 1e-6)
+    }
+
+    /// The first send period the robot announced that was not the control cycle, ms.
+    pub fn mismatched_period_ms(&self) -> Option<u32> {
+        self.mismatched_period_ms
     }
 
     /// Repeats the last command under `condition` (nothing before the first one).
@@ -749,12 +758,13 @@ pub enum Telemetry {
         trace: Trace,
         sent_ns: u64,
     },
-    /// A link condition occurred for the first time: the decoding error behind it, or the
-    /// sender of a foreign datagram.
+    /// A link condition occurred for the first time: the decoding error behind it, the
+    /// sender of a foreign datagram, or the send period the robot announced.
     FirstCondition {
         condition: LinkCondition,
         error: Option<FriError>,
         from: Option<SocketAddr>,
+        robot_period_ms: Option<u32>,
     },
 }
 

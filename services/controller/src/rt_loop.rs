@@ -280,6 +280,9 @@ impl RtLoop {
                     from: (condition == LinkCondition::ForeignSender)
                         .then(|| self.link.first_foreign())
                         .flatten(),
+                    robot_period_ms: (condition == LinkCondition::SendPeriodMismatch)
+                        .then(|| self.cycle.mismatched_period_ms())
+                        .flatten(),
                 });
             }
         }

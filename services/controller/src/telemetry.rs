@@ -48,6 +48,8 @@ pub struct TelemetryThread {
     on_gaze_silence: GazeSilenceAction,
     /// The newest mask said the gaze was silent.
     gaze_silent: bool,
+    /// `robot.control.cycle_s`, ms, for the send-period mismatch message.
+    cycle_ms: f64,
 }
 
 impl TelemetryThread {
@@ -62,9 +64,9 @@ impl TelemetryThread {
         now_ns: u64,
     ) -> Result<Self, ChannelOpenError> {
         let size = common.sizes.segmenter_size;
-        let period_ns = u64::from(robot.session.send_period_ms)
-            * u64::from(robot.session.receive_multiplier)
-            * 1_000_000;
+        // The loop answers only a robot sending at its control cycle (link condition "send
+        // period mismatch" otherwise).
+        let period_ns = (robot.control.cycle_s * 1e9).round() as u64;
         Ok(TelemetryThread {
             masks: ipc.subscriber::<channels::Masks>(Shape::image(size, size))?,
             requests: ipc.value_subscriber::<channels::ScanRequests>()?,
@@ -83,6 +85,7 @@ impl TelemetryThread {
             next_report_ns: now_ns + REPORT_PERIOD_NS,
             on_gaze_silence: robot.controller.on_gaze_silence,
             gaze_silent: false,
+            cycle_ms: robot.control.cycle_s * 1e3,
         })
     }
 
@@ -243,11 +246,17 @@ impl TelemetryThread {
                     condition,
                     error,
                     from,
+                    robot_period_ms,
                 } => {
-                    let detail = match (error, from) {
-                        (Some(e), _) => format!(": {e}"),
-                        (None, Some(from)) => format!(" (from {from})"),
-                        (None, None) => String::new(),
+                    let detail = match (error, from, robot_period_ms) {
+                        (Some(e), _, _) => format!(": {e}"),
+                        (None, Some(from), _) => format!(" (from {from})"),
+                        (None, None, Some(ms)) => format!(
+                            " (the robot sends every {ms} ms, robot.control.cycle_s is {} ms: \
+                             the arm is kept where it is)",
+                            self.cycle_ms
+                        ),
+                        (None, None, None) => String::new(),
                     };
                     tracing::warn!(
                         "FRI link: first {}{detail}; counted from now on",
