@@ -487,7 +487,13 @@ impl ControlCycle {
                 self.note(LinkCondition::Reordered, None);
                 return Err(CycleError::NotFresh);
             }
-            Arrival::NewSession => self.note(LinkCondition::RobotSessionRestart, None),
+            Arrival::NewSession => {
+                self.note(LinkCondition::RobotSessionRestart, None);
+                // The old session's command says nothing about where the new one stands: a hold
+                // before the law's first command in it sends no joint positions (the robot
+                // keeps its own) instead of stepping the arm back there.
+                self.last_command = None;
+            }
             Arrival::Fresh { .. } => {}
         }
         if verdict

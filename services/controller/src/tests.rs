@@ -221,19 +221,24 @@ fn bad_and_repeated_datagrams_give_no_reply_and_are_counted_by_reason() {
     ));
 }
 
-#[test]
-fn a_restarted_robot_is_followed_within_a_few_cycles_and_reseeds_the_command() {
-    let mut cycle = ControlCycle::new(ControlParams::default());
-    let mut out: FriBuffer = [0; 1500];
+/// Ten COMMANDING_ACTIVE cycles at HOME with counters far from where a new session starts.
+fn command_a_long_running_session(cycle: &mut ControlCycle, out: &mut FriBuffer) {
     for sequence in 20_000..20_010 {
         cycle
             .on_datagram(
                 &monitoring(sequence, SessionState::CommandingActive, &HOME),
                 u64::from(sequence) * MS,
-                &mut out,
+                out,
             )
             .unwrap();
     }
+}
+
+#[test]
+fn a_restarted_robot_is_followed_within_a_few_cycles_and_reseeds_the_command() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    command_a_long_running_session(&mut cycle, &mut out);
     // The new robot session counts from 0 again and stands elsewhere.
     let mut moved = HOME;
     moved[1] += 0.2;
@@ -260,6 +265,35 @@ fn a_restarted_robot_is_followed_within_a_few_cycles_and_reseeds_the_command() {
     assert_eq!(
         cycle.conditions().get(LinkCondition::RobotSessionRestart),
         1
+    );
+}
+
+#[test]
+fn a_hold_in_a_new_robot_session_never_repeats_the_old_sessions_command() {
+    let mut cycle = ControlCycle::new(ControlParams::default());
+    let mut out: FriBuffer = [0; 1500];
+    command_a_long_running_session(&mut cycle, &mut out);
+    // The new session's messages carry no measured joints: each cycle is a hold.
+    let mut replies = Vec::new();
+    for sequence in 0..russ_robot::session::RESTART_RUN + 2 {
+        let mut message = full_message(sequence, SessionState::MonitoringWait, &HOME);
+        message.monitor_data = None;
+        if let Ok(output) = cycle.on_datagram(
+            &encode(&message),
+            (30_000 + u64::from(sequence)) * MS,
+            &mut out,
+        ) {
+            replies.push(reply_joints(&output, &out));
+        }
+    }
+    assert_eq!(
+        cycle.conditions().get(LinkCondition::RobotSessionRestart),
+        1
+    );
+    assert!(!replies.is_empty(), "the new session is answered");
+    assert!(
+        replies.iter().all(|r| *r == Some(None)),
+        "a hold repeated a command of the old session: {replies:?}"
     );
 }
 
