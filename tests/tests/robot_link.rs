@@ -193,10 +193,18 @@ fn a_robot_sending_every_2_ms_to_a_1_ms_controller_is_kept_still_and_the_mismatc
     while Instant::now() < end {
         while let Some(s) = states.receive().expect("state") {
             assert_eq!(s.session_state, ACTIVE, "the session left commanding");
-            let moved = (0..7)
-                .map(|j| (s.measured_q_rad[j] - first.measured_q_rad[j]).abs())
-                .fold(0.0, f64::max);
-            assert!(moved < 1e-9, "joint moved {moved} rad while commanding");
+            // Each joint on its own: a NaN fails the comparison instead of vanishing in a max.
+            for (j, (q, q0)) in s
+                .measured_q_rad
+                .iter()
+                .zip(&first.measured_q_rad)
+                .enumerate()
+            {
+                assert!(
+                    (q - q0).abs() < 1e-9,
+                    "joint {j} at {q} rad, was {q0}, while commanding"
+                );
+            }
             assert_eq!(phase(&s), phase(&first), "the scan advanced");
             seen += 1;
         }
