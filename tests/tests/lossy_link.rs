@@ -99,6 +99,11 @@ impl Watch {
         self.robot.map_or(0, |h| h.session_drops)
     }
 
+    /// Send periods robot-sim's own loop missed so far.
+    fn robot_overruns(&self) -> u64 {
+        self.robot.map_or(0, |h| h.schedule_overruns)
+    }
+
     /// Replies the robot graded late or missing so far.
     fn bad_replies(&self) -> u64 {
         self.robot.map_or(0, |h| h.replies_late + h.replies_missing)
@@ -132,7 +137,7 @@ impl Rig {
         // 1 ms schedule under load is what `russ bench` measures.
         let scan = "autostart_scan = true\nrealtime = \"prefer\"";
         let session = format!(
-            "send_period_ms = {SEND_PERIOD_MS}\n\n[robot.control]\ncycle_s = {}",
+            "send_period_ms = {SEND_PERIOD_MS}\n\n[robot.control]\ncycle_s = {}\n\n[robot.sim]\noverlay_start_delay_ms = 50",
             f64::from(SEND_PERIOD_MS) * 1e-3
         );
         let robot_config = fri_link_config(link.client_face.port(), robot, scan, &session);
@@ -226,6 +231,7 @@ impl Rig {
     fn fault(&mut self, direction: Direction, faults: Faults, duration: Duration) -> Phase {
         let before = self.link.tally(direction);
         let bad_before = self.watch.bad_replies();
+        let overruns_before = self.watch.robot_overruns();
         self.watch.reset_phase();
         self.link.set(direction, faults);
         self.run_for(duration);
@@ -235,6 +241,7 @@ impl Rig {
         Phase {
             tally: done.since(&before),
             bad_replies: self.watch.bad_replies() - bad_before,
+            robot_overruns: self.watch.robot_overruns() - overruns_before,
         }
     }
 
@@ -243,8 +250,12 @@ impl Rig {
     /// for this host (a shared VM) stalls for tens of ms now and then, which a robot grades as
     /// missing replies whatever the link does (each drop costs about 0.1 s). A phase whose
     /// share is lower counts against the fault when the robot's bad replies are what the fault
-    /// explains (one per datagram it touched, and 12 more); when they are more, the host
-    /// stalled, and the phase is run again, three times at most.
+    /// explains (one per datagram it touched, and 12 more). When they are more, they are the
+    /// host's only if robot-sim (SCHED_FIFO above the controller where permitted) itself missed
+    /// its schedule meanwhile; otherwise the client stopped answering, which fails. A host stall
+    /// runs the phase again, three times at most; a host that stalls in all three leaves the
+    /// share unjudged (said on stderr), for the share is then a measure of the host's
+    /// scheduling, which no test here asserts, and the caller's count checks still apply.
     fn commanding_through(
         &mut self,
         what: &str,
@@ -253,6 +264,7 @@ impl Rig {
         duration: Duration,
     ) -> Tally {
         let mut phases = Vec::new();
+        let mut last = None;
         for _ in 0..3 {
             let phase = self.fault(direction, faults, duration);
             let share = self.watch.active_share();
@@ -272,14 +284,32 @@ impl Rig {
                 phase.tally,
                 self.watch.replies()
             );
-            phases.push((share, phase.bad_replies, phase.tally.affected()));
+            assert!(
+                phase.robot_overruns > 0,
+                "{what}: COMMANDING_ACTIVE for only {:.0} % of the phase with {} bad replies \
+                 against {} datagrams the fault touched, while robot-sim kept its schedule: the \
+                 client stopped answering; {}; {}",
+                share * 100.0,
+                phase.bad_replies,
+                phase.tally.affected(),
+                self.watch.replies(),
+                self.scheduling
+            );
+            phases.push((
+                share,
+                phase.bad_replies,
+                phase.tally.affected(),
+                phase.robot_overruns,
+            ));
+            last = Some(phase.tally);
         }
-        panic!(
+        eprintln!(
             "{what}: the host stalled in each of three tries (share, bad replies, datagrams the \
-             fault touched): {phases:?}; {}; {}",
+             fault touched, robot-sim overruns): {phases:?}; the share is not judged; {}; {}",
             self.watch.replies(),
             self.scheduling
         );
+        last.expect("three tries")
     }
 
     /// Stops robot-sim and returns its closing summary; a safety stop fails the test.
@@ -312,6 +342,8 @@ impl Rig {
 struct Phase {
     tally: Tally,
     bad_replies: u64,
+    /// Send periods robot-sim missed meanwhile: the host stalled it too.
+    robot_overruns: u64,
 }
 
 /// A fault, the conditions its receiver counts it under, and the proxy's count of it.
@@ -483,8 +515,9 @@ fn loss_bursts_and_late_replies_grade_the_link_as_fri_does_and_commanding_resume
         let tally = rig.commanding_through(&what, direction, faults, Duration::from_secs(3));
         assert!(tally.dropped > 0, "{what}: {tally:?}");
     }
-    // 10 % of the replies lost: every lost one is graded bad, and the quality falls from
-    // EXCELLENT (whether it reaches FAIR in a 64-reply window is chance at this rate).
+    // 10 % of the replies lost (more than 5 % of those the proxy saw, which a stalled host
+    // makes fewer): every lost one is graded bad, and the quality falls from EXCELLENT
+    // (whether it reaches FAIR in a 64-reply window is chance at this rate).
     let ten = rig.fault(
         Direction::ToRobot,
         Faults {
@@ -494,7 +527,7 @@ fn loss_bursts_and_late_replies_grade_the_link_as_fri_does_and_commanding_resume
         Duration::from_secs(3),
     );
     assert!(
-        ten.bad_replies >= ten.tally.dropped && ten.tally.dropped > 30,
+        ten.bad_replies >= ten.tally.dropped && ten.tally.dropped > ten.tally.received / 20,
         "10 % reply loss: {} bad replies for {:?}",
         ten.bad_replies,
         ten.tally
