@@ -125,6 +125,16 @@ def gate_loss(weights: torch.Tensor, maps: torch.Tensor, target: torch.Tensor, t
     return -(fit * torch.log(weights + 1e-6)).sum(dim=1).mean()
 
 
+def expert_loss(maps: torch.Tensor, target: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Each hypothesis's own loss, weighted by how right it is in the window (the gate's target):
+    without it a hypothesis net learns only through its gate weight, and one the gate stops
+    choosing early never becomes good enough to be chosen (models/training/RUNS.md, runs 32, 34)."""
+    losses = attention_loss(maps, target)
+    with torch.no_grad():
+        fit = torch.softmax(-losses / temperature, dim=1)
+    return (fit * losses).sum(dim=1).mean()
+
+
 def selection_recordings(root: Path) -> list[recordings.Recording]:
     """One recording per sweep of the selection dataset, cycling through the recording kinds
     (start on the superficial or the deep vessel, with or without a switch) by volunteer."""
@@ -301,6 +311,10 @@ def main() -> None:
     parser.add_argument("--gate-temperature-end", type=float,
                         help="the gate temperature at the last step, reached geometrically from --gate-temperature "
                              "(default: constant); a low one from the start starves all but one hypothesis")
+    parser.add_argument("--expert-loss", type=float, default=0.0,
+                        help="weight of each hypothesis's own loss where it is the right one")
+    parser.add_argument("--gaze-point", action="store_true",
+                        help="the gate also reads where each frame's gaze points (its heatmap's centre)")
     parser.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (cosine decay to 1/20)")
     parser.add_argument("--steps", type=int, default=2500, help="training steps")
     parser.add_argument("--select-every", type=int, default=500, help="steps between selection checks")
@@ -341,7 +355,7 @@ def main() -> None:
           f"recordings; {len(select_recs)} selection recordings; commit after {commit_frames} frames; "
           f"{minutes():.1f} min", flush=True)
 
-    est = estimator.lite()
+    est = estimator.lite(gaze_point=args.gaze_point)
     optimiser = torch.optim.Adam(est.parameters(), lr=args.lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, args.steps, eta_min=args.lr / 20)
     best = {"dice": -1.0, "state": None, "step": 0}
@@ -369,6 +383,8 @@ def main() -> None:
         pred = estimator.combine(weights_, maps)
         gate = gate_loss(weights_, maps, attention, gate_temperature(steps))
         loss = attention_loss(pred, attention).mean() + args.gate_loss * gate
+        if args.expert_loss:
+            loss = loss + args.expert_loss * expert_loss(maps, attention, gate_temperature(steps))
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -394,7 +410,9 @@ def main() -> None:
     notes = (f"gated: followed / looked at / dwelt on, chosen by a temporal gate; {steps} steps of batch "
              f"{args.batch}{stopped}, BCE+soft Dice against the pseudo attention of the committed vessel "
              f"(switch committed {args.commit_ms:.0f} ms after the gaze reached the new vessel), Adam lr {args.lr} "
-             f"cosine, gate loss x{args.gate_loss:g} at temperature {temperature}; exported: the weights at step "
+             f"cosine, gate loss x{args.gate_loss:g} at temperature {temperature}"
+             f"{f', expert loss x{args.expert_loss:g}' if args.expert_loss else ''}"
+             f"{', the gaze point read by the gate' if args.gaze_point else ''}; exported: the weights at step "
              f"{best['step']}, the best of the selection checks (every "
              f"{args.select_every} steps, closed loop on {len(select_recs)} recordings of {args.select.name}, "
              f"Dice {best['dice']:.3f}); seed {args.seed}, {train_minutes:.1f} min on {args.threads} CPU threads "

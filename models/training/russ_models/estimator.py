@@ -60,6 +60,14 @@ COMPONENT_REACH_64 = 8
 # proportion, the rest of the masks kept up to a third of their weight there, enough to keep the
 # old vessel segmented beside the new one after a switch (models/training/RUNS.md, run 19).
 ON_FULL = 0.5
+# With `gaze_point`: where a frame's gaze points, not where its heatmap reaches. The heatmap's
+# centre of mass, drawn as a Gaussian of this width (px at 64x64, 0.6 mm per px), scored on the
+# masks dilated by `POINT_DILATIONS_64`. The heatmap's kernel (8 px, 4.7 mm) is wider than a
+# vessel and than vessel 1 and the branch while it splits off (1-2 mm between their centres), so
+# its mass on a mask cannot tell the two apart; its centre can, averaged by the gate over a few
+# frames of jitter (models/training/RUNS.md, runs 34 and 35).
+POINT_SIGMA_64 = 1.0
+POINT_DILATIONS_64 = (0, 1)
 HYPOTHESES = ("followed", "looked at", "dwelt on")
 
 
@@ -133,10 +141,12 @@ def normalised(maps: torch.Tensor) -> torch.Tensor:
 
 
 class IntentionEstimator(nn.Module):
-    def __init__(self, frames: int, size: int, hidden: int, width: int):
+    def __init__(self, frames: int, size: int, hidden: int, width: int, gaze_point: bool = False):
         super().__init__()
         self.frames, self.size = frames, size
         self.radii = [round(r * size / 64) for r in DILATIONS_64]
+        self.point_radii = [round(r * size / 64) for r in POINT_DILATIONS_64] if gaze_point else []
+        self.point_sigma = POINT_SIGMA_64 * size / 64
         self.reach = round(COMPONENT_REACH_64 * size / 64)
         self.area = (size / 64) ** 2
         # Temporal weights of the "looked at" map, newest last; they start on the newest frames.
@@ -144,7 +154,7 @@ class IntentionEstimator(nn.Module):
         self.followed = BlobNet(hidden)
         self.looked_at = BlobNet(hidden)
         self.dwelt_on = BlobNet(hidden)
-        self.gate = TemporalGate(2 * len(self.radii) + 3, frames, width)
+        self.gate = TemporalGate(2 * len(self.radii) + 2 * len(self.point_radii) + 3, frames, width)
 
     def evidence(self, gaze: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """[B, T, H, W] gaze and masks -> [B, F, T] per-frame evidence for the gate."""
@@ -155,11 +165,31 @@ class IntentionEstimator(nn.Module):
             share.append((gaze * dilate(masks, radius)).sum(dim=(2, 3)) / (mass + EPS))
             share.append((gaze * dilate(newest, radius)).sum(dim=(2, 3)) / (mass + EPS))
         valid = torch.clamp(mass / (VALID_MASS * self.area), 0.0, 1.0)
+        if self.point_radii:
+            point = self.gaze_point(gaze, mass)
+            for radius in self.point_radii:
+                share.append((point * dilate(masks, radius)).sum(dim=(2, 3)) * valid)
+                share.append((point * dilate(newest, radius)).sum(dim=(2, 3)) * valid)
         mask_area = masks.sum(dim=(2, 3))
         present = torch.clamp(mask_area / (MASK_MASS * self.area), 0.0, 1.0)
         overlap = (masks * newest).sum(dim=(2, 3))
         agree = overlap / (newest.sum(dim=(2, 3)) + mask_area - overlap + 1.0)
         return torch.stack([*share, valid, present, agree], dim=1)
+
+    def gaze_point(self, gaze: torch.Tensor, mass: torch.Tensor) -> torch.Tensor:
+        """[B, T, H, W] each frame's gaze as a Gaussian of `point_sigma` at its heatmap's centre
+        of mass, summing to 1 (an all-zero frame gives one at the corner, which `valid` weighs
+        out)."""
+        size = gaze.shape[-1]
+        at = torch.arange(size, dtype=gaze.dtype, device=gaze.device) + 0.5
+        cy = (gaze.sum(dim=3) * at).sum(dim=2) / (mass + EPS)
+        cx = (gaze.sum(dim=2) * at).sum(dim=2) / (mass + EPS)
+        two_var = 2.0 * self.point_sigma ** 2
+        gy = torch.exp(-((at.view(1, 1, size) - cy[..., None]) ** 2) / two_var)
+        gx = torch.exp(-((at.view(1, 1, size) - cx[..., None]) ** 2) / two_var)
+        gy = gy / (gy.sum(dim=2, keepdim=True) + EPS)
+        gx = gx / (gx.sum(dim=2, keepdim=True) + EPS)
+        return gy[..., :, None] * gx[..., None, :]
 
     def hypotheses(self, gaze: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """[B, 3, H, W]: followed, looked at, dwelt on."""
@@ -207,9 +237,10 @@ def combine(weights: torch.Tensor, maps: torch.Tensor) -> torch.Tensor:
     return (maps * weights[:, :, None, None]).sum(dim=1, keepdim=True)
 
 
-def lite() -> IntentionEstimator:
-    """CPU variant: T = 64, 64x64 histories, 8-channel blob nets, a 16-wide temporal gate."""
-    return IntentionEstimator(64, 64, hidden=8, width=16)
+def lite(gaze_point: bool = False) -> IntentionEstimator:
+    """CPU variant: T = 64, 64x64 histories, 8-channel blob nets, a 16-wide temporal gate; with
+    `gaze_point`, the gate also reads where each frame's gaze points."""
+    return IntentionEstimator(64, 64, hidden=8, width=16, gaze_point=gaze_point)
 
 
 def paper() -> IntentionEstimator:

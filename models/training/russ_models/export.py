@@ -186,18 +186,26 @@ def write_manifest_entry(entry: Entry, path: Path) -> None:
     MANIFEST.write_text("\n".join(lines))
 
 
+def with_gaze_point(gate_input_shape) -> bool:
+    """Whether an estimator-lite gate of this input weight shape reads the gaze point too."""
+    return gate_input_shape[1] == estimator.lite(gaze_point=True).gate.inp.weight.shape[1]
+
+
 def read_estimator_lite(path: Path) -> estimator.IntentionEstimator:
     """The lite estimator, in eval mode, with the weights of a train_estimator.py checkpoint
     (`.pt`) or of an exported ONNX file. The export keeps parameters under their state-dict names
     but folds `recent_logits` into its softmax, a [1, 8, 1, 1] constant; its logarithm gives the
     same softmax back. Checked against ONNX Runtime on the fixture inputs: a file of another
     architecture fails here, not in a misleading score or trace."""
-    est = estimator.lite()
     if path.suffix != ".onnx":
-        est.load_state_dict(torch.load(path, weights_only=True))
+        weights = torch.load(path, weights_only=True)
+        est = estimator.lite(gaze_point=with_gaze_point(weights["gate.inp.weight"].shape))
+        est.load_state_dict(weights)
         return est.eval()
-    state = est.state_dict()
     arrays = {init.name: onnx.numpy_helper.to_array(init) for init in onnx.load(str(path)).graph.initializer}
+    gate_inputs = arrays.get("gate.inp.weight")
+    est = estimator.lite(gaze_point=gate_inputs is not None and with_gaze_point(gate_inputs.shape))
+    state = est.state_dict()
     missing = [name for name in state if name != "recent_logits" and name not in arrays]
     recent = [a for name, a in arrays.items() if name not in state and a.shape == (1, estimator.RECENT_FRAMES, 1, 1)]
     problems = ([f"{len(missing)} of its {len(state) - 1} parameters missing, the first {missing[0]}"] if missing
