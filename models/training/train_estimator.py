@@ -120,9 +120,13 @@ def gate_loss(weights: torch.Tensor, maps: torch.Tensor, target: torch.Tensor, t
     one hypothesis e times more right than another): a direct signal for the gate, whose softmax
     otherwise saturates on the hypothesis right most often (the dwell) and stops learning the
     rarer cases where another is right."""
-    with torch.no_grad():
-        fit = torch.softmax(-attention_loss(maps, target) / temperature, dim=1)
-    return -(fit * torch.log(weights + 1e-6)).sum(dim=1).mean()
+    return -(fit(attention_loss(maps, target), temperature) * torch.log(weights + 1e-6)).sum(dim=1).mean()
+
+
+def fit(losses: torch.Tensor, temperature: float) -> torch.Tensor:
+    """How right each hypothesis is in each window: a softmax of the negative losses [B, 3] at
+    `temperature`, outside the graph (a target, not something to train)."""
+    return torch.softmax(-losses.detach() / temperature, dim=1)
 
 
 def expert_loss(maps: torch.Tensor, target: torch.Tensor, temperature: float) -> torch.Tensor:
@@ -130,9 +134,7 @@ def expert_loss(maps: torch.Tensor, target: torch.Tensor, temperature: float) ->
     without it a hypothesis net learns only through its gate weight, and one the gate stops
     choosing early never becomes good enough to be chosen (models/training/RUNS.md, runs 32, 34)."""
     losses = attention_loss(maps, target)
-    with torch.no_grad():
-        fit = torch.softmax(-losses / temperature, dim=1)
-    return (fit * losses).sum(dim=1).mean()
+    return (fit(losses, temperature) * losses).sum(dim=1).mean()
 
 
 def selection_recordings(root: Path) -> list[recordings.Recording]:

@@ -140,6 +140,13 @@ def normalised(maps: torch.Tensor) -> torch.Tensor:
     return maps / (maps.amax(dim=(2, 3), keepdim=True) + EPS)
 
 
+def gate_inputs(gaze_point: bool) -> int:
+    """Evidence numbers a frame (`IntentionEstimator.evidence`): the heatmap's share on the
+    frame's and on the newest mask at each dilation, with `gaze_point` the gaze point's too, then
+    valid, present and agree."""
+    return 2 * len(DILATIONS_64) + (2 * len(POINT_DILATIONS_64) if gaze_point else 0) + 3
+
+
 class IntentionEstimator(nn.Module):
     def __init__(self, frames: int, size: int, hidden: int, width: int, gaze_point: bool = False):
         super().__init__()
@@ -154,7 +161,7 @@ class IntentionEstimator(nn.Module):
         self.followed = BlobNet(hidden)
         self.looked_at = BlobNet(hidden)
         self.dwelt_on = BlobNet(hidden)
-        self.gate = TemporalGate(2 * len(self.radii) + 2 * len(self.point_radii) + 3, frames, width)
+        self.gate = TemporalGate(gate_inputs(gaze_point), frames, width)
 
     def evidence(self, gaze: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """[B, T, H, W] gaze and masks -> [B, F, T] per-frame evidence for the gate."""

@@ -188,7 +188,7 @@ def write_manifest_entry(entry: Entry, path: Path) -> None:
 
 def with_gaze_point(gate_input_shape) -> bool:
     """Whether an estimator-lite gate of this input weight shape reads the gaze point too."""
-    return gate_input_shape[1] == estimator.lite(gaze_point=True).gate.inp.weight.shape[1]
+    return gate_input_shape[1] == estimator.gate_inputs(gaze_point=True)
 
 
 def read_estimator_lite(path: Path) -> estimator.IntentionEstimator:
