@@ -2,8 +2,10 @@
 the simulated operator looks at (`gaze_target`) and the one whose mask holds most of the raw gaze
 heatmap (`gaze_on`; they differ where vessels meet), the vessel each of the three hypotheses
 points at, the gate's weights, the vessel the attention points at and the one the segmenter then
-segments. It shows *why* a switch or a glance goes wrong (models/training/RUNS.md, "Where the
-v005 r13 switch goes wrong"); `russ eval estimator` says *that* it does, from the Rust services.
+segments, with how many of that mask's pixels lie on each vessel (a mask of one vessel that
+spills onto a neighbour shows there). It shows *why* a switch or a glance goes wrong
+(models/training/RUNS.md, "Where the v005 r13 switch goes wrong"); `russ eval estimator` says
+*that* it does, from the Rust services.
 
     .venv/bin/python trace_estimator.py --weights ../estimator-lite.onnx --data /work/data/sim-sel16 \\
         --volunteer 5 --recording 13 --frames 120:215 --out v005r13.csv
@@ -27,7 +29,15 @@ from russ_models.export import read_estimator_lite
 from train_estimator import attended_vessel, closed_loop
 
 COLUMNS = ("frame", "intention", "gaze_target", "gaze_on", "followed_on", "looked_at_on", "dwelt_on_on",
-           "w_followed", "w_looked_at", "w_dwelt_on", "attention_on", "segmented")
+           "w_followed", "w_looked_at", "w_dwelt_on", "attention_on", "segmented", "segmented_px")
+
+
+def on_vessels(rec: recordings.Recording, t: int, mask: np.ndarray) -> str:
+    """The pixels of a 128x128 mask on each vessel's ground truth, in the sweep's vessel order
+    ("12/0/5"), then those on none ("+3")."""
+    truth = [rec.sweep.masks[t, i + 1] > 0 for i in range(len(rec.sweep.vessel_ids))]
+    off = mask & ~np.any(truth, axis=0)
+    return "/".join(str(int((mask & vessel).sum())) for vessel in truth) + f"+{int(off.sum())}"
 
 
 def main() -> None:
@@ -62,7 +72,7 @@ def main() -> None:
         rows.append([t, int(rec.intention[t]), int(rec.gaze_target[t]), on(gaze[:1, None]),
                      *(on(maps[:1, k:k + 1]) for k in range(3)),
                      *(f"{w:.3f}" for w in weights[0].tolist()), attended_vessel(rec, t, attention[0, 0].numpy()),
-                     attended_vessel(rec, t, masks[0].numpy())])
+                     attended_vessel(rec, t, masks[0].numpy()), on_vessels(rec, t, masks[0].numpy() > 0.5)])
 
     closed_loop(est, served.Segmenter(threads=args.threads), [rec], np.random.default_rng(0), 1,
                 baselines=False, trace=trace)
