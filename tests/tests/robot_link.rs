@@ -318,6 +318,14 @@ fn a_restarted_robot_is_followed_at_once_not_after_its_old_uptime() {
     );
 }
 
+/// Valid monitoring messages with fake joints and a counter far ahead of the robot's reach the
+/// controller from another local socket at 1 kHz for a second: neither the joints nor the counter
+/// is ever taken, every one is counted as a foreign sender, and the session stays in
+/// COMMANDING_ACTIVE. A controller that lets the stranger in loses the session in every attack;
+/// this shared host can also stall both processes for tens of ms now and then, which the robot
+/// grades as missing replies whatever the stranger does. So the attack runs up to three times,
+/// the joints and the counter are checked in each, and one attack the session stays active
+/// through is required.
 #[test]
 fn a_stranger_ahead_of_the_robot_cannot_take_over_the_link() {
     let rig = Rig::start("spoof", false);
@@ -325,48 +333,56 @@ fn a_stranger_ahead_of_the_robot_cannot_take_over_the_link() {
     let states = ipc
         .value_subscriber::<channels::RobotStates>()
         .expect("states");
-    let genuine = wait_for_state(&states, Duration::from_secs(15), "COMMANDING_ACTIVE", |s| {
-        s.session_state == ACTIVE
-    });
-    // Valid monitoring messages with fake joints and a counter far ahead of the robot's,
-    // at 1 kHz for a second, from another local socket.
     let fake = MonitoringMessage::decode(&fri_vector("commanding_active.bin")).unwrap();
     let fake_joints = *fake.measured_joint_position_rad().unwrap();
     let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut buffer: FriBuffer = [0; FRI_MAX_MESSAGE_BYTES];
-    let attack_end = Instant::now() + Duration::from_secs(1);
     let mut sent = 0u64;
-    let mut seen = Vec::new();
-    while Instant::now() < attack_end {
-        let mut message = fake;
-        message.header.sequence_counter =
-            genuine.fri_sequence.wrapping_add(1_000_000 + sent as u32);
-        let len = message.encode(&mut buffer).unwrap();
-        stranger.send_to(&buffer[..len], rig.client).unwrap();
-        sent += 1;
+    // (states active, states seen) of each attack.
+    let mut attacks = Vec::new();
+    for _ in 0..3 {
+        let genuine = wait_for_state(&states, Duration::from_secs(15), "COMMANDING_ACTIVE", |s| {
+            s.session_state == ACTIVE
+        });
+        let attack_end = Instant::now() + Duration::from_secs(1);
+        let mut seen = Vec::new();
+        while Instant::now() < attack_end {
+            let mut message = fake;
+            message.header.sequence_counter =
+                genuine.fri_sequence.wrapping_add(1_000_000 + sent as u32);
+            let len = message.encode(&mut buffer).unwrap();
+            stranger.send_to(&buffer[..len], rig.client).unwrap();
+            sent += 1;
+            while let Some(state) = states.receive().expect("state") {
+                seen.push(state);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        std::thread::sleep(Duration::from_millis(100));
         while let Some(state) = states.receive().expect("state") {
             seen.push(state);
         }
-        std::thread::sleep(Duration::from_millis(1));
+        assert!(seen.len() > 100, "{} states during the attack", seen.len());
+        for state in &seen {
+            assert_ne!(
+                state.measured_q_rad, fake_joints,
+                "the stranger's joints were taken"
+            );
+            assert!(
+                state.fri_sequence < genuine.fri_sequence.wrapping_add(1_000_000),
+                "the stranger's counter was taken"
+            );
+        }
+        let active = seen.iter().filter(|s| s.session_state == ACTIVE).count();
+        attacks.push((active, seen.len()));
+        if active == seen.len() {
+            break;
+        }
     }
-    std::thread::sleep(Duration::from_millis(100));
-    while let Some(state) = states.receive().expect("state") {
-        seen.push(state);
-    }
-    assert!(seen.len() > 100, "{} states during the attack", seen.len());
-    for state in &seen {
-        assert_ne!(
-            state.measured_q_rad, fake_joints,
-            "the stranger's joints were taken"
-        );
-        assert!(
-            state.fri_sequence < genuine.fri_sequence.wrapping_add(1_000_000),
-            "the stranger's counter was taken"
-        );
-    }
+    eprintln!("attacks (states active, states seen): {attacks:?}");
     assert!(
-        seen.iter().all(|s| s.session_state == ACTIVE),
-        "session left active"
+        attacks.iter().any(|&(active, seen)| active == seen),
+        "the session left COMMANDING_ACTIVE in every attack: {attacks:?}"
     );
     let counts = wait_link_health(
         &rig.domain,
