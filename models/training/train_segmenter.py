@@ -11,7 +11,7 @@ default of `russ eval seg --holdout-volunteers`). The reported Dice is the last 
 selection on it), real and simulated separately, and per-instance per vessel class: each
 validation vessel instance is the target; the segmenter gets its pseudo heatmap, the U-Net only
 the image (it cannot choose a vessel, which is the point of the comparison).
-Loss: Dice + BCE; Adam. One torch thread, so other work on the machine keeps its cores.
+Loss: Dice + BCE; Adam. One torch thread unless --threads, so other work on the machine keeps its cores.
 """
 
 import argparse
@@ -88,6 +88,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="usgra-seg folder (images/, masks/)")
     parser.add_argument("--sim", type=Path, help="`russ dataset sim` folder; its last quarter of volunteers is held out")
     parser.add_argument("--sim-every", type=int, default=4, help="train on every n-th simulated frame")
+    parser.add_argument("--junction-every", type=int, help="also train on every n-th simulated frame at the bifurcation (vessel 1 and its branch within 4 px)")
     parser.add_argument("--sim-val-every", type=int, default=8, help="validate on every n-th held-out frame")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--batch", type=int, default=8)
@@ -95,9 +96,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--init", type=Path, help="start from these weights (a runs/*.pt of the same model)")
     parser.add_argument("--max-minutes", type=float, default=25.0, help="stop after this many minutes")
+    parser.add_argument("--estimated-like", type=float, default=0.0, help="share of training heatmaps shaped as the estimator's attention (wider, or the blurred mask; lower peak)")
+    parser.add_argument("--cosine", action="store_true", help="decay the learning rate to 0 over --epochs (cosine), so the last epoch's weights are settled")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 leaves the other cores to other work)")
     args = parser.parse_args()
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     guided = args.model == "segmenter"
@@ -111,18 +115,20 @@ def main() -> None:
     if args.sim is not None:
         volunteers = len(data.read_index(args.sim)["volunteers"])
         held = data.holdout_volunteers(volunteers)
-        sim_train = data.load_sim(args.sim, SIZE, set(range(volunteers)) - set(held), args.sim_every)
+        sim_train = data.load_sim(args.sim, SIZE, set(range(volunteers)) - set(held), args.sim_every, args.junction_every)
         sim_val = data.load_sim(args.sim, SIZE, set(held), args.sim_val_every)
         train_frames = train_frames + sim_train
         val_sets["sim"] = data.SegmentationSamples(sim_val, guided=True).validation()
-        sim_note = (f"; sim {args.sim.name}: {len(sim_train)} frames (1 in {args.sim_every}) of volunteers "
+        sim_note = (f"; sim {args.sim.name}: {len(sim_train)} frames (1 in {args.sim_every}"
+                    + (f", at the bifurcation 1 in {args.junction_every}" if args.junction_every else "") + ") of volunteers "
                     f"0-{held[0] - 1}, held out volunteers {held} ({len(sim_val)} frames, 1 in {args.sim_val_every}, "
                     f"{len(val_sets['sim'])} instances)")
-    train = data.SegmentationSamples(train_frames, guided)
+    train = data.SegmentationSamples(train_frames, guided, args.estimated_like)
     model = segmenter.lite() if guided else unet.lite()
     if args.init is not None:
         model.load_state_dict(torch.load(args.init, weights_only=True))
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, args.epochs) if args.cosine else None
     print(f"{args.model}: {real_train_count} real + {len(train_frames) - real_train_count} simulated training "
           f"frames; validation instances: " + ", ".join(f"{k} {len(v)}" for k, v in val_sets.items()), flush=True)
 
@@ -136,6 +142,8 @@ def main() -> None:
             loss.backward()
             optimiser.step()
             losses.append(loss.item())
+        if schedule is not None:
+            schedule.step()
         epochs_done = epoch + 1
         elapsed = (time.monotonic() - started) / 60
         line = f"epoch {epochs_done:3d}  loss {np.mean(losses):.4f}  {elapsed:.1f} min"
@@ -154,8 +162,9 @@ def main() -> None:
     val_dice = results["real"]["all"]
     guidance = "its pseudo heatmap" if guided else "the image only"
     init_note = f"initialised from {args.init.name}, then " if args.init else ""
-    notes = (f"{init_note}{epochs_done} epochs, batch {args.batch}, Adam lr {args.lr}, Dice+BCE, seed {args.seed}, "
-             f"{minutes:.1f} min on 1 CPU thread; {real_train_count} real training frames{sim_note}; "
+    notes = (f"{init_note}{epochs_done} epochs, batch {args.batch}, Adam lr {args.lr}{' cosine to 0' if args.cosine else ''}, Dice+BCE"
+             f"{f', {args.estimated_like:.0%} of the heatmaps estimator-shaped' if args.estimated_like else ''}, seed {args.seed}, "
+             f"{minutes:.1f} min on {args.threads} CPU thread{'s' if args.threads > 1 else ''}; {real_train_count} real training frames{sim_note}; "
              f"real validation: frames sorted by id, every 5th ({len(val_frames)} frames, "
              f"{len(val_sets['real'])} instances), never trained on; validation_dice: real, per instance "
              f"(target = one vessel instance, given {guidance}); " +

@@ -16,11 +16,13 @@ import numpy as np
 from PIL import Image
 from scipy import ndimage
 
-from .heatmap import pseudo_heatmap
+from .heatmap import estimated_like_heatmap, pseudo_heatmap
 
 VESSEL_LABEL = 2
 # Components smaller than this (at model size) are label noise, not vessels.
 MIN_INSTANCE_PX = 4
+# Vessel 1 and its branch this close (px at 128x128) make a frame a junction frame.
+JUNCTION_GAP_PX = 4
 # Every VALIDATION_EVERY-th frame id (sorted), starting with the last of each group, validates.
 VALIDATION_EVERY = 5
 NO_HEATMAP_FRACTION = 0.10
@@ -107,28 +109,46 @@ def read_index(root: Path) -> dict:
     return index
 
 
-def load_sim(root: Path, size: int, volunteers: set[int], every: int = 4) -> list[Frame]:
+def at_junction(frame: Frame, gap_px: int = JUNCTION_GAP_PX) -> bool:
+    """Whether the frame shows vessel 1 and its branch within `gap_px` of each other: where the
+    two lumens meet, the one frame region the heatmap alone tells apart."""
+    masks = dict(zip(frame.vessel_ids, frame.instances))
+    if 1 not in masks or 3 not in masks:
+        return False
+    near = ndimage.binary_dilation(masks[1] > 0.5, iterations=gap_px)
+    return bool((near & (masks[3] > 0.5)).any())
+
+
+def load_sim(root: Path, size: int, volunteers: set[int], every: int = 4, junction_every: int | None = None) -> list[Frame]:
     """Reads the sweeps of the given volunteers of a `russ dataset sim` folder, keeping every
     `every`-th frame (consecutive frames are nearly identical; this keeps the simulated data from
-    swamping the real data). Frames are resized bilinearly, masks nearest; each vessel in view
-    (>= MIN_INSTANCE_PX at `size`) is one instance, the branch (vessel 3) one of its own."""
+    swamping the real data) and, with `junction_every`, every `junction_every`-th of the frames at
+    the bifurcation (`at_junction`) besides. Frames are resized bilinearly, masks nearest; each
+    vessel in view (>= MIN_INSTANCE_PX at `size`) is one instance, the branch (vessel 3) one of its
+    own."""
     index = read_index(root)
+    step = every if junction_every is None else min(every, junction_every)
     frames = []
     for sweep in index["sweeps"]:
         if sweep["volunteer"] not in volunteers:
             continue
-        images = np.load(root / sweep["frames_file"], mmap_mode="r")[::every]
-        masks = np.load(root / sweep["masks_file"], mmap_mode="r")[::every]
+        images = np.load(root / sweep["frames_file"], mmap_mode="r")[::step]
+        masks = np.load(root / sweep["masks_file"], mmap_mode="r")[::step]
         small_images = resize_frames(np.asarray(images), size)
         small_masks = resize_masks(np.asarray(masks), size)
         for i, (image, vessel_masks) in enumerate(zip(small_images, small_masks)):
+            index_in_sweep = i * step
             instances, ids = [], []
             for vessel_id, mask in zip(sweep["vessel_ids"], vessel_masks):
                 if mask.sum() >= MIN_INSTANCE_PX:
                     instances.append(mask)
                     ids.append(int(vessel_id))
-            frame_id = f"sim-v{sweep['volunteer']:03d}-s{sweep['sweep']:02d}-{i * every:05d}"
-            frames.append(Frame(frame_id, image, instances, ids))
+            frame_id = f"sim-v{sweep['volunteer']:03d}-s{sweep['sweep']:02d}-{index_in_sweep:05d}"
+            frame = Frame(frame_id, image, instances, ids)
+            regular = index_in_sweep % every == 0
+            extra = junction_every is not None and index_in_sweep % junction_every == 0 and at_junction(frame)
+            if regular or extra:
+                frames.append(frame)
     if not frames:
         raise ValueError(f"{root}: no sweeps of volunteers {sorted(volunteers)}")
     return frames
@@ -158,9 +178,11 @@ class SegmentationSamples:
     Frames without vessels become no-heatmap samples with an empty target.
     """
 
-    def __init__(self, frames: list[Frame], guided: bool):
+    def __init__(self, frames: list[Frame], guided: bool, estimated_like: float = 0.0):
         self.frames = frames
         self.guided = guided
+        # Share of guided samples whose heatmap is shaped as the estimator's attention.
+        self.estimated_like = estimated_like
 
     def epoch(self, rng: np.random.Generator) -> list[Sample]:
         samples = []
@@ -173,7 +195,10 @@ class SegmentationSamples:
                 if rng.random() < NO_HEATMAP_FRACTION:
                     samples.append(Sample(frame.image, zero, frame.all_vessels))
                 else:
-                    heat = pseudo_heatmap(instance, frame.image.shape[0], rng)
+                    if rng.random() < self.estimated_like:
+                        heat = estimated_like_heatmap(instance, rng)
+                    else:
+                        heat = pseudo_heatmap(instance, frame.image.shape[0], rng)
                     samples.append(Sample(frame.image, heat, instance, vessel_id))
         return samples
 

@@ -25,15 +25,17 @@ def box_filter(image: np.ndarray, k: int) -> np.ndarray:
     return sat[k:, k:] - sat[:-k, k:] - sat[k:, :-k] + sat[:-k, :-k]
 
 
-def pseudo_heatmap(instance: np.ndarray, out_size: int, rng: np.random.Generator, points: int = POINTS) -> np.ndarray:
-    """Heatmap in [0, 1], `out_size` x `out_size`, for a binary `instance` mask (any square size)."""
+def pseudo_heatmap(instance: np.ndarray, out_size: int, rng: np.random.Generator, points: int = POINTS,
+                   spread: float = 1.0) -> np.ndarray:
+    """Heatmap in [0, 1], `out_size` x `out_size`, for a binary `instance` mask (any square size);
+    `spread` scales both variances."""
     ys, xs = np.nonzero(instance)
     if len(ys) == 0:
         return np.zeros((out_size, out_size), dtype=np.float32)
     scale = PAPER_SIZE / instance.shape[0]
     centre = np.array([ys.mean(), xs.mean()]) * scale
-    centroid = rng.normal(centre, np.sqrt(CENTROID_VARIANCE_PX2))
-    samples = rng.normal(centroid, np.sqrt(POINT_VARIANCE_PX2), size=(points, 2))
+    centroid = rng.normal(centre, np.sqrt(CENTROID_VARIANCE_PX2 * spread))
+    samples = rng.normal(centroid, np.sqrt(POINT_VARIANCE_PX2 * spread), size=(points, 2))
     samples = np.round(samples).astype(int)
     inside = np.all((samples >= 0) & (samples < PAPER_SIZE), axis=1)
     canvas = np.zeros((PAPER_SIZE, PAPER_SIZE), dtype=np.float64)
@@ -44,3 +46,17 @@ def pseudo_heatmap(instance: np.ndarray, out_size: int, rng: np.random.Generator
     factor = PAPER_SIZE // out_size
     heat = heat.reshape(out_size, factor, out_size, factor).mean(axis=(1, 3))
     return heat.astype(np.float32)
+
+
+def estimated_like_heatmap(instance: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A heatmap shaped as the intention estimator's attention rather than the paper's pseudo one:
+    either a pseudo heatmap of up to 4x the variances or the instance's own mask blurred, scaled to
+    a peak in [0.4, 1]."""
+    size = instance.shape[0]
+    if rng.random() < 0.5:
+        heat = pseudo_heatmap(instance, size, rng, spread=rng.uniform(1.0, 4.0)).astype(np.float64)
+    else:
+        heat = box_filter(instance.astype(np.float64), int(rng.integers(3, 10)))
+        if heat.max() > 0:
+            heat /= heat.max()
+    return (heat * rng.uniform(0.4, 1.0)).astype(np.float32)
