@@ -110,8 +110,8 @@ def read_index(root: Path) -> dict:
 
 
 def at_junction(frame: Frame, gap_px: int = JUNCTION_GAP_PX) -> bool:
-    """Whether the frame shows vessel 1 and its branch within `gap_px` of each other: where the
-    two lumens meet, the one frame region the heatmap alone tells apart."""
+    """Whether the frame shows vessel 1 and its branch within `gap_px` of each other, where the
+    two lumens meet and only the heatmap tells them apart."""
     masks = dict(zip(frame.vessel_ids, frame.instances))
     if 1 not in masks or 3 not in masks:
         return False
