@@ -20,19 +20,15 @@ import numpy as np
 import onnxruntime as ort
 
 from russ_models import data, heatmap
+from train_segmenter import dice_score
 
 SIZE = 128
 PARTNER = {1: 3, 3: 1}
 
 
-def dice(pred: np.ndarray, target: np.ndarray) -> float:
-    return float(2 * (pred & target).sum() / max(pred.sum() + target.sum(), 1))
-
-
 def heatmap_kinds(instance: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
     pseudo = heatmap.pseudo_heatmap(instance, SIZE, rng)
-    blurred = heatmap.box_filter(instance.astype(np.float64), 5)
-    blurred = (blurred / blurred.max()).astype(np.float32)
+    blurred = heatmap.blurred_mask(instance, 5)
     return {
         "pseudo": pseudo,
         "pseudo, half peak": pseudo * 0.5,
@@ -70,11 +66,11 @@ def main() -> None:
                 target = instance > 0.5
                 for kind, heat in heatmap_kinds(instance, rng).items():
                     pred = segment(frame.image, heat)
-                    by_kind.setdefault(kind, []).append(dice(pred, target))
+                    by_kind.setdefault(kind, []).append(dice_score(pred, target))
                     partner = PARTNER.get(vessel_id)
                     if kind == "pseudo" and partner is not None and data.at_junction(frame):
                         other = masks[partner] > 0.5
-                        spills[vessel_id].append((int((pred & other & ~target).sum()), dice(pred, target)))
+                        spills[vessel_id].append((int((pred & other & ~target).sum()), dice_score(pred, target)))
         print(f"{path}: {len(frames)} held-out frames (1 in {args.every})")
         print("  Dice by heatmap: " + ", ".join(f"{k} {np.mean(v):.3f}" for k, v in by_kind.items()))
         for vessel_id, rows in spills.items():

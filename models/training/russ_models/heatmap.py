@@ -52,11 +52,16 @@ def estimated_like_heatmap(instance: np.ndarray, rng: np.random.Generator) -> np
     """A heatmap shaped as the intention estimator's attention rather than the paper's pseudo one:
     either a pseudo heatmap of up to 4x the variances or the instance's own mask blurred, scaled to
     a peak in [0.4, 1]."""
-    size = instance.shape[0]
     if rng.random() < 0.5:
-        heat = pseudo_heatmap(instance, size, rng, spread=rng.uniform(1.0, 4.0)).astype(np.float64)
+        heat = pseudo_heatmap(instance, instance.shape[0], rng, spread=rng.uniform(1.0, 4.0))
     else:
-        heat = box_filter(instance.astype(np.float64), int(rng.integers(3, 10)))
-        if heat.max() > 0:
-            heat /= heat.max()
+        heat = blurred_mask(instance, int(rng.integers(3, 10)))
     return (heat * rng.uniform(0.4, 1.0)).astype(np.float32)
+
+
+def blurred_mask(instance: np.ndarray, k: int) -> np.ndarray:
+    """The instance's mask box-filtered by k x k and normalised to [0, 1]: a mask-shaped heatmap."""
+    heat = box_filter(instance.astype(np.float64), k)
+    if heat.max() > 0:
+        heat /= heat.max()
+    return heat.astype(np.float32)
