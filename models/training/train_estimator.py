@@ -240,7 +240,7 @@ def closed_loop(est, seg, recs: list[recordings.Recording], rng: np.random.Gener
             gaze_ring[:, 0, -1] = gaze
             mask_ring[:, 0, -1] = previous_masks
             weights, maps = est.parts(gaze_ring, mask_ring)
-            attention = recordings.upsample(estimator.combine(estimator.chosen(weights), maps))
+            attention = recordings.upsample(estimator.combine(weights, maps))
             masks = seg(images, attention)[:, 0]
             if trace is not None:
                 trace(t, gaze, weights, maps, attention, masks)

@@ -236,24 +236,12 @@ class IntentionEstimator(nn.Module):
         return self.gate(self.evidence(gaze, masks)), self.hypotheses(gaze, masks)
 
     def forward(self, gaze_history: torch.Tensor, mask_history: torch.Tensor) -> torch.Tensor:
-        """The served attention [B, 1, H, W]: the map of the hypothesis the gate chose."""
-        weights, maps = self.parts(gaze_history, mask_history)
-        return combine(chosen(weights), maps)
+        return combine(*self.parts(gaze_history, mask_history))
 
 
 def combine(weights: torch.Tensor, maps: torch.Tensor) -> torch.Tensor:
-    """The attention [B, 1, H, W]: the hypotheses' maps [B, 3, H, W] weighted by [B, 3]."""
+    """The attention [B, 1, H, W]: the hypotheses' maps [B, 3, H, W] weighted by the gate's [B, 3]."""
     return (maps * weights[:, :, None, None]).sum(dim=1, keepdim=True)
-
-
-def chosen(weights: torch.Tensor) -> torch.Tensor:
-    """The gate's choice [B, 3]: one-hot at its largest weight (the first of equal ones).
-    Serving the soft mix instead puts the vessel a glance lands on into the attention at the
-    weight of the hypothesis that holds it, and a segmenter trained on estimator-shaped heatmaps
-    segments that vessel too: the mask follows the glance (models/training/RUNS.md, "The gate's
-    choice made hard"). Training keeps the soft mix, whose gradient reaches every hypothesis; the
-    gate loss trains the largest weight to fall on the right one."""
-    return F.one_hot(weights.argmax(dim=1), weights.shape[1]).to(weights.dtype)
 
 
 def lite(gaze_point: bool = False) -> IntentionEstimator:

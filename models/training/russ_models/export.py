@@ -224,11 +224,7 @@ def read_estimator_lite(path: Path) -> estimator.IntentionEstimator:
     expected = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(
         None, {"gaze_history": gaze, "mask_history": masks})[0]
     with torch.no_grad():
-        weights, maps = est.parts(torch.from_numpy(gaze), torch.from_numpy(masks))
-        diff = float(np.abs(estimator.combine(estimator.chosen(weights), maps).numpy() - expected).max())
-        soft = float(np.abs(estimator.combine(weights, maps).numpy() - expected).max())
+        diff = float(np.abs(est(torch.from_numpy(gaze), torch.from_numpy(masks)).numpy() - expected).max())
     if diff > EXPORT_TOLERANCE:
-        why = (" (it serves the gate's weighted sum, as exports did before the gate's choice was made hard: "
-               "evaluate its .pt instead)" if soft <= EXPORT_TOLERANCE else "")
-        raise SystemExit(f"{path}: weights read back differ from ONNX Runtime by {diff:.2e}{why}")
+        raise SystemExit(f"{path}: weights read back differ from ONNX Runtime by {diff:.2e}")
     return est
