@@ -17,9 +17,9 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
+import torch
 
-from russ_models import data, heatmap
+from russ_models import data, heatmap, served
 from train_segmenter import dice_score
 
 SIZE = 128
@@ -49,13 +49,10 @@ def main() -> None:
     volunteers = len(data.read_index(args.sim)["volunteers"])
     frames = data.load_sim(args.sim, SIZE, set(data.holdout_volunteers(volunteers)), args.every)
     for path in args.models:
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = 2
-        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        seg = served.Segmenter(path)
 
         def segment(image: np.ndarray, heat: np.ndarray) -> np.ndarray:
-            inputs = {"image": image[None, None].astype(np.float32), "heatmap": heat[None, None].astype(np.float32)}
-            return session.run(None, inputs)[0][0, 0] > 0.5
+            return seg(torch.from_numpy(image[None, None]), torch.from_numpy(heat[None, None]))[0, 0].numpy() > 0.5
 
         rng = np.random.default_rng(7)
         by_kind: dict[str, list[float]] = {}
